@@ -9,6 +9,7 @@ import pytest
 import yaml
 
 from pcfgrasp.camera import REALSENSE_D435
+from pcfgrasp.errors import InputError
 from pcfgrasp.geometry.grasp import grasp_poses, opening_from_width
 from pcfgrasp.geometry.transforms import make_transform, quaternion_to_matrix, random_rotation
 from pcfgrasp.gripper import PANDA
@@ -25,6 +26,7 @@ from pcfgrasp.inference.io import (
     write_point_cloud,
     write_results,
 )
+from pcfgrasp.inference.preprocess import PreprocessConfig
 
 K = REALSENSE_D435.K
 
@@ -277,6 +279,155 @@ def test_npz_without_depth_or_points(tmp_path):
     (tmp_path / "corrupt.npz").write_bytes(b"not a zip")
     with pytest.raises(ValueError, match=r"corrupt\.npz"):
         load_input(tmp_path / "corrupt.npz")
+
+
+# ------------------------------------------------------------------------------ large point clouds
+
+
+def _subset(n, k, seed=0):
+    """The rows the readers (and prepare_points) keep: a sorted seeded random subset of k of n."""
+    return np.sort(np.random.default_rng(seed).choice(n, size=k, replace=False))
+
+
+def test_large_npy_cloud_is_subsampled_to_the_planner_cap(tmp_path):
+    cap = PreprocessConfig().max_points
+    pts = np.random.default_rng(1).normal(size=(cap + 5000, 3)).astype(np.float32)
+    np.save(tmp_path / "big.npy", pts)
+    data = load_input(tmp_path / "big.npy")
+    assert type(data.points) is np.ndarray  # not a view of the memory-mapped file
+    assert data.points.dtype == np.float64 and data.points.flags.c_contiguous
+    assert data.points.shape == (cap, 3) and data.n_source_points == cap + 5000
+    np.testing.assert_array_equal(data.points, pts[_subset(cap + 5000, cap)])  # the planner's draw
+    # another seed, another subset; None keeps everything; exactly the cap: unchanged
+    other = load_input(tmp_path / "big.npy", seed=1).points
+    assert other.shape == (cap, 3) and not np.array_equal(other, data.points)
+    full = load_input(tmp_path / "big.npy", max_points=None)
+    np.testing.assert_array_equal(full.points, pts.astype(np.float64))
+    assert full.n_source_points == cap + 5000
+    np.save(tmp_path / "cap.npy", pts[:cap])
+    np.testing.assert_array_equal(load_input(tmp_path / "cap.npy").points, pts[:cap].astype(np.float64))
+
+
+def test_large_cloud_subsampling_in_every_format(tmp_path):
+    pts = np.random.default_rng(2).normal(size=(3000, 3))
+    keep = pts[_subset(3000, 500)]
+    np.savez(tmp_path / "pc.npz", xyz=pts.reshape(30, 100, 3))
+    write_point_cloud(tmp_path / "pc.pcd", pts)
+    write_point_cloud(tmp_path / "pc.xyz", pts)
+    np.save(tmp_path / "pc6.npy", np.hstack([pts, np.ones((3000, 3))]))  # extra columns (e.g. normals)
+    for name in ("pc.npz", "pc.pcd", "pc.xyz"):
+        data = load_input(tmp_path / name, max_points=500)
+        assert data.points.shape == (500, 3) and data.n_source_points == 3000, name
+        np.testing.assert_allclose(data.points, keep, rtol=1e-6, atol=1e-7, err_msg=name)
+    np.testing.assert_array_equal(read_point_cloud(tmp_path / "pc6.npy", max_points=500), keep)
+    assert read_point_cloud(tmp_path / "pc6.npy").shape == (3000, 3)  # the reader's default: every point
+    for bad in (0, -1, 2.5, True):
+        with pytest.raises(ValueError, match="max_points"):
+            load_input(tmp_path / "pc.npz", max_points=bad)
+
+
+def test_large_cloud_with_nan_rows(tmp_path):
+    pts = np.random.default_rng(3).normal(size=(4000, 3)).astype(np.float32)
+    pts[::4, 2] = np.nan
+    pts[1, 0] = -np.inf
+    np.save(tmp_path / "nan.npy", pts)
+    with pytest.raises(InputError, match=r"nan\.npy: 1001 of 4000 points contain NaN or inf"):
+        load_input(tmp_path / "nan.npy", max_points=100)
+    data = load_input(tmp_path / "nan.npy", max_points=100, drop_nonfinite=True)
+    finite = pts[np.isfinite(pts).all(axis=1)]
+    assert data.n_source_points == len(finite) == 2999
+    np.testing.assert_array_equal(data.points, finite[_subset(len(finite), 100)])  # drawn from finite rows
+    assert len(load_input(tmp_path / "nan.npy", max_points=5000, drop_nonfinite=True).points) == 2999
+    np.save(tmp_path / "allnan.npy", np.full((10, 3), np.nan))
+    with pytest.raises(InputError, match="no \\(finite\\) points"):
+        load_input(tmp_path / "allnan.npy", drop_nonfinite=True)
+
+
+# --------------------------------------------------------------------------- unreadable NumPy files
+
+
+def _npz_bytes(tmp_path):
+    depth, seg, _ = _scene(60, 80)
+    np.savez(tmp_path / "good.npz", depth=depth, K=K, segmap=seg)
+    return (tmp_path / "good.npz").read_bytes()
+
+
+def _assert_unreadable(path, what, reason, **kwargs):
+    with pytest.raises(InputError) as info:
+        load_input(path, **kwargs)
+    message = str(info.value)
+    assert message.startswith(f"{path}: unreadable file: not a readable NumPy {what} ("), message
+    assert reason in message, message
+    return message
+
+
+def test_truncated_npz(tmp_path):
+    raw = _npz_bytes(tmp_path)
+    for cut in (len(raw) // 2, 10, len(raw) - 1):
+        (tmp_path / "cut.npz").write_bytes(raw[:cut])
+        _assert_unreadable(tmp_path / "cut.npz", ".npz archive", "truncated or corrupt")
+    with pytest.raises(InputError, match=r"cut\.npz: unreadable file: not a readable NumPy \.npz archive"):
+        read_results(tmp_path / "cut.npz")
+    # corrupt data inside an entry: the entry is named
+    bad = bytearray(raw)
+    bad[len(bad) // 3] ^= 0xFF
+    (tmp_path / "flip.npz").write_bytes(bytes(bad))
+    _assert_unreadable(tmp_path / "flip.npz", ".npz archive", "entry 'depth'")
+
+
+def test_random_bytes(tmp_path):
+    junk = np.random.default_rng(0).bytes(4096)
+    junk = b"\x11" + junk[1:]  # not a pickle opcode either
+    (tmp_path / "junk.npy").write_bytes(junk)
+    (tmp_path / "junk.npz").write_bytes(junk)
+    for allow_pickle in (True, False):
+        msg = _assert_unreadable(tmp_path / "junk.npy", ".npy file", "header", allow_pickle=allow_pickle)
+        assert "allow_pickle" not in msg  # not mistaken for a pickled dict
+        msg = _assert_unreadable(tmp_path / "junk.npz", ".npz archive", "not NumPy data",
+                                 allow_pickle=allow_pickle)
+        assert "pickle" not in msg
+    with pytest.raises(InputError, match=r"junk\.npy: unreadable file: not a readable NumPy \.npy file"):
+        read_point_cloud(tmp_path / "junk.npy")
+    with pytest.raises(InputError, match=r"junk\.npy: unreadable file: not a readable NumPy \.npy file"):
+        read_results(tmp_path / "junk.npy")
+
+
+def test_empty_files(tmp_path):
+    for name, what in (("empty.npz", ".npz archive"), ("empty.npy", ".npy file")):
+        (tmp_path / name).write_bytes(b"")
+        _assert_unreadable(tmp_path / name, what, "the file is empty")
+        _assert_unreadable(tmp_path / name, what, "the file is empty", allow_pickle=False)
+    with pytest.raises(InputError, match="empty"):
+        read_point_cloud(tmp_path / "empty.npy")
+    np.save(tmp_path / "depth.npy", _scene(20, 30)[0])
+    with pytest.raises(InputError, match=r"empty\.npy: unreadable file: not a readable NumPy \.npy file"):
+        load_input(tmp_path / "depth.npy", intrinsics=K, mask=tmp_path / "empty.npy")  # an empty mask file
+
+
+def test_truncated_npy(tmp_path):
+    np.save(tmp_path / "cloud.npy", _cloud(1000).astype(np.float32))
+    raw = (tmp_path / "cloud.npy").read_bytes()
+    (tmp_path / "cut.npy").write_bytes(raw[: len(raw) // 2])
+    msg = _assert_unreadable(tmp_path / "cut.npy", ".npy file", "truncated")
+    assert "(1000, 3) float32" in msg
+    (tmp_path / "head.npy").write_bytes(raw[:20])  # cut inside the header
+    _assert_unreadable(tmp_path / "head.npy", ".npy file", "header")
+    # a pickled dict that is cut short is still refused without allow_pickle, and unreadable with it
+    np.save(tmp_path / "d.npy", {"xyz": _cloud()}, allow_pickle=True)
+    raw = (tmp_path / "d.npy").read_bytes()
+    (tmp_path / "dcut.npy").write_bytes(raw[: len(raw) // 2])
+    _assert_unreadable(tmp_path / "dcut.npy", ".npy file", "pickle")
+    with pytest.raises(InputError, match="allow_pickle"):
+        load_input(tmp_path / "dcut.npy", allow_pickle=False)
+
+
+def test_raw_pickle_npy_still_loads(tmp_path):
+    # ndarray.dump writes a bare pickle (no .npy header); np.load reads it with allow_pickle
+    pts = _cloud()
+    np.array({"xyz": pts}, dtype=object).dump(tmp_path / "dumped.npy")
+    np.testing.assert_allclose(load_input(tmp_path / "dumped.npy").points, pts)
+    with pytest.raises(InputError, match="allow_pickle"):
+        load_input(tmp_path / "dumped.npy", allow_pickle=False)
 
 
 # ------------------------------------------------------------------------------------------ writers

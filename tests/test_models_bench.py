@@ -1,11 +1,14 @@
-"""``pcfgrasp bench models`` runs and prints its table (a smoke test: one tiny configuration)."""
+"""``pcfgrasp bench models`` runs and prints its table (a smoke test: one tiny configuration), and the
+shared table formatting of :mod:`pcfgrasp.bench`."""
 
 from __future__ import annotations
 
 import json
 
+import pytest
 import torch
 
+from pcfgrasp.bench import Column, format_count, format_table, format_values
 from pcfgrasp.bench.models import count_macs, synthetic_view
 from pcfgrasp.cli import main
 from pcfgrasp.models import GraspNetConfig, build_model, prepare_for_inference
@@ -33,3 +36,37 @@ def test_mac_count_is_analytic() -> None:
     plain = build_model(GraspNetConfig.compact("pointnet", pregroup=False)).eval()
     with torch.no_grad():
         assert sum(count_macs(plain, synthetic_view(1)).values()) > sum(macs.values())
+
+
+def test_format_table_alignment_and_header() -> None:
+    cols = (
+        Column("name", 6),
+        Column("ms", 7, ">", ".1f"),
+        Column("ratio", 5, ">", ".2f", missing=""),
+        Column("n", 5, ">", title="count"),
+    )
+    rows = [{"name": "ab", "ms": 1.25, "ratio": 2.0, "n": 3}, {"name": "longer-name", "ms": 1234.56, "n": 10}]
+    lines = format_table(cols, rows).split("\n")
+    assert lines == [
+        "name        ms ratio count",
+        "-" * 26,
+        "ab         1.2  2.00     3",
+        "longer-name  1234.6          10",  # a cell wider than its column is not cut; '' for no ratio
+    ]
+    # right-aligned cells end where their header ends, left-aligned ones start where it starts
+    assert lines[0].index("ms") + 2 == lines[2].index("1.2") + 3
+    assert lines[0].index("ratio") + 5 == lines[2].index("2.00") + 4
+    assert len(lines[0]) == len(lines[2]) and lines[2].startswith("ab ")
+    assert format_table(cols, []).split("\n") == lines[:2]
+    assert format_table((Column("a", 3, ">"),), [{"a": None}, {}]) == "  a\n---\n  -\n  -"
+    with pytest.raises(ValueError, match="align"):
+        Column("x", 3, "^")
+
+
+def test_format_values_and_count() -> None:
+    assert format_values({"a": 1.25, "b": 10.0}, ".1f", " ms") == "a 1.2 ms, b 10.0 ms"
+    assert format_values({"x": 0.000123}, ".3g") == "x 0.000123"
+    assert format_values({"p": 1500, "q": 2.5e9}, format_count) == "p 1.5 k, q 2.50 G"
+    assert [format_count(n) for n in (0, 999, 1000, 582_177, 12_345_678, 2.47e9)] == [
+        "0", "999", "1.0 k", "582.2 k", "12.35 M", "2.47 G",
+    ]

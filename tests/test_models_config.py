@@ -201,3 +201,27 @@ def test_prepared_model_cannot_be_saved(tmp_path) -> None:
     fast = prepare_for_inference(build_model(GraspNetConfig.compact("pointnet")))
     with pytest.raises(ValueError, match="model"):
         save_model(fast, tmp_path / "x")
+
+
+def test_shipped_format_half_precision_without_completion(tmp_path):
+    """float16 storage without the completion weights: half the size, loads back within fp16 rounding."""
+    import torch
+
+    from pcfgrasp.models import GraspNetConfig, build_model, load_model, save_model
+
+    torch.manual_seed(0)
+    net = build_model(GraspNetConfig.preset("compact", "pcf"))
+    full = save_model(net, tmp_path / "full")
+    comp = save_model(net.completion, tmp_path / "completion")
+    small = save_model(net, tmp_path / "small", dtype="float16", include_completion=False)
+    assert small.stat().st_size < 0.3 * full.stat().st_size
+    with pytest.raises(ValueError, match="completion_checkpoint"):
+        load_model(small)
+    back = load_model(small, completion_checkpoint=comp)
+    ref = net.state_dict()
+    for k, v in back.state_dict().items():
+        assert v.dtype == ref[k].dtype
+        if v.is_floating_point():
+            torch.testing.assert_close(v, ref[k], rtol=1e-3, atol=1e-4)
+    with pytest.raises(ValueError, match="dtype"):
+        save_model(net, tmp_path / "x", dtype="int8")

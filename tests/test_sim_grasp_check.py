@@ -147,3 +147,22 @@ def test_label_object_end_to_end(tmp_path: Path) -> None:
     assert obj.contact_valid.sum() >= 1 and not obj.contact_valid[~obj.success].any()
     pts = obj.contacts[obj.contact_valid].reshape(-1, 3)
     assert box.nearest.on_surface(pts)[1].max() < 1e-4
+
+
+def test_label_top_up_verifies_more_until_enough_succeed() -> None:
+    """A heavy box (few grasps hold) gets further batches verified, never re-testing a candidate."""
+    from pcfgrasp.data.antipodal import AntipodalConfig
+    from pcfgrasp.data.labels import LabelConfig, label_object
+
+    box = trimesh.creation.box([0.03, 0.05, 0.06])
+    base = dict(n_candidates=40, n_verify=8, antipodal=AntipodalConfig(batch_size=200))
+    one = label_object(box, LabelConfig(**base), seed=0)
+    need = int(one.success.sum()) + 1  # more than the first batch gives
+    top = label_object(box, LabelConfig(**base, min_success=need, max_verify=24), seed=0)
+    assert len(one.success) == 8 and 8 < len(top.success) <= 24
+    np.testing.assert_array_equal(top.transforms[:8], one.transforms)  # the first batch is unchanged
+    flat = top.transforms.reshape(len(top.transforms), -1)
+    assert len(np.unique(flat, axis=0)) == len(flat)  # no candidate verified twice
+    assert int((top.success & top.contact_valid).sum()) >= need or len(top.success) == 24
+    with pytest.raises(ValueError, match="max_verify"):
+        LabelConfig(max_verify=0)

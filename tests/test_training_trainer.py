@@ -115,3 +115,16 @@ def test_variants_bf16_and_completion_config_adoption(data, completion_run, tmp_
 def test_refuses_validation_on_training_data(data, tmp_path) -> None:
     with pytest.raises(ValueError, match="val/ split"):
         train(tiny_config("completion", data / "train", tmp_path / "r", max_steps=1))
+
+
+def test_max_minutes_stops_validates_and_resumes(data, completion_run, tmp_path) -> None:
+    """A time-boxed run stops after the step that crosses the limit, validates, saves, and resumes."""
+    cfg = tiny_config("grasp", data, tmp_path / "tb", max_minutes=1e-6, val_max_batches=1, epochs=3,
+                      completion_checkpoint=str(completion_run))
+    res = train(cfg)
+    assert res.step == 1 and res.history and "loss_total" in res.history[-1]
+    assert (tmp_path / "tb" / "last").is_dir()
+    res2 = train(cfg.replace(max_minutes=None, max_steps=3), resume=True)
+    assert res2.step == 3
+    with pytest.raises(ValueError, match="max_minutes"):
+        cfg.replace(max_minutes=0)

@@ -5,6 +5,10 @@ Sub-commands, each in its own module with ``add_arguments(parser)`` and ``run(ar
 - ``pcfgrasp bench ops``: the point-cloud operators (:mod:`pcfgrasp.bench.ops`).
 - ``pcfgrasp bench models``: the networks per stage (:mod:`pcfgrasp.bench.models`).
 - ``pcfgrasp bench pipeline``: the whole planner per stage (:mod:`pcfgrasp.bench.pipeline`).
+
+Shared helpers: :func:`median_ms` (timing) and the text output of the tables: :class:`Column` and
+:func:`format_table` (fixed-width columns), :func:`format_values` (``"key value, key value"`` lines) and
+:func:`format_count` (``582.2 k``, ``2.47 G``).
 """
 
 from __future__ import annotations
@@ -12,6 +16,9 @@ from __future__ import annotations
 import argparse
 import importlib
 import importlib.util
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
 
 _BENCHES: dict[str, tuple[str, str]] = {
     "ops": ("pcfgrasp.bench.ops", "point-cloud operators: FPS, PCF ball query, chamfer"),
@@ -50,3 +57,76 @@ def median_ms(fn, repeats: int = 20, warmup: int = 3) -> float:
         fn()
         times.append((time.perf_counter() - t0) * 1e3)
     return statistics.median(times)
+
+
+# ------------------------------------------------------------------------------------------ text tables
+
+
+@dataclass(frozen=True)
+class Column:
+    """One fixed-width column of :func:`format_table`.
+
+    Attributes:
+        key: the row's key of the value (and the header text, unless ``title`` is given).
+        width: minimum width in characters (longer cells are not cut, they shift the rest of the line).
+        align: ``"<"`` (left, for text) or ``">"`` (right, for numbers); header and cells alike.
+        fmt: format spec of the value, e.g. ``".1f"`` (``""``: ``str(value)``).
+        missing: the cell text when the row has no value (key absent or ``None``).
+        title: header text (default ``key``).
+    """
+
+    key: str
+    width: int
+    align: str = "<"
+    fmt: str = ""
+    missing: str = "-"
+    title: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.align not in ("<", ">"):
+            raise ValueError(f"align: expected '<' or '>', got {self.align!r}")
+        if self.width < 0:
+            raise ValueError(f"width: expected a non-negative number of characters, got {self.width}")
+
+    def header(self) -> str:
+        """The padded header cell."""
+        return f"{self.key if self.title is None else self.title:{self.align}{self.width}}"
+
+    def cell(self, row: Mapping[str, Any]) -> str:
+        """The padded cell of ``row``: ``format(row[key], fmt)``, or ``missing``."""
+        value = row.get(self.key)
+        text = self.missing if value is None else format(value, self.fmt)
+        return f"{text:{self.align}{self.width}}"
+
+
+def format_table(columns: Sequence[Column], rows: Iterable[Mapping[str, Any]]) -> str:
+    """A fixed-width text table: the header line, a rule of ``-`` as long as the header, one line per row.
+
+    Cells are separated by one space, each padded to its column's width (see :class:`Column`); the lines
+    are joined by newlines (no trailing newline).
+    """
+    header = " ".join(c.header() for c in columns)
+    lines = [header, "-" * len(header)]
+    lines.extend(" ".join(c.cell(row) for c in columns) for row in rows)
+    return "\n".join(lines)
+
+
+def format_values(
+    values: Mapping[str, Any], fmt: str | Callable[[Any], str] = ".1f", unit: str = ""
+) -> str:
+    """``"key value<unit>, key value<unit>, ..."``, each value formatted by ``fmt`` (a spec or a function)."""
+    def one(v: Any) -> str:
+        return fmt(v) if callable(fmt) else format(v, fmt)
+
+    return ", ".join(f"{k} {one(v)}{unit}" for k, v in values.items())
+
+
+def format_count(n: float) -> str:
+    """A count with an SI-style suffix: ``999``, ``1.5 k``, ``12.35 M``, ``2.47 G`` (parameters, MACs)."""
+    if n >= 1e9:
+        return f"{n / 1e9:.2f} G"
+    if n >= 1e6:
+        return f"{n / 1e6:.2f} M"
+    if n >= 1e3:
+        return f"{n / 1e3:.1f} k"
+    return str(int(n))

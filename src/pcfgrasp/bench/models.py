@@ -32,7 +32,7 @@ from torch import nn
 from torch.utils.flop_counter import FlopCounterMode
 
 from pcfgrasp._runtime import tune_allocator
-from pcfgrasp.bench import median_ms
+from pcfgrasp.bench import Column, format_count, format_table, format_values, median_ms
 from pcfgrasp.models import (
     VARIANTS,
     GraspNet,
@@ -249,44 +249,40 @@ def _randomise_bn(model: nn.Module, seed: int) -> None:
             m.bias.data.copy_(torch.randn(n, generator=g) * 0.1)
 
 
-def _fmt_int(n: float) -> str:
-    if n >= 1e9:
-        return f"{n / 1e9:.2f} G"
-    if n >= 1e6:
-        return f"{n / 1e6:.2f} M"
-    if n >= 1e3:
-        return f"{n / 1e3:.1f} k"
-    return str(int(n))
-
-
 def _print_row(row: dict) -> None:
     macs = row["macs"]
     total = sum(macs.values())
-    print(f"\n[{row['size']} / {row['variant']}] params {_fmt_int(row['params'])} "
-          f"(trainable {_fmt_int(row['trainable'])}), MACs {_fmt_int(total)} "
-          f"({_fmt_int(row['macs_grouping_first'])} with the first layers after grouping): "
-          + ", ".join(f"{k} {_fmt_int(v)}" for k, v in macs.items() if v))
+    print(f"\n[{row['size']} / {row['variant']}] params {format_count(row['params'])} "
+          f"(trainable {format_count(row['trainable'])}), MACs {format_count(total)} "
+          f"({format_count(row['macs_grouping_first'])} with the first layers after grouping): "
+          + format_values({k: v for k, v in macs.items() if v}, format_count))
     for d, ms in row["ms"].items():
-        print(f"  {d:>10}: " + ", ".join(f"{k} {v:.1f} ms" for k, v in ms.items()))
+        print(f"  {d:>10}: " + format_values(ms, ".1f", " ms"))
     if "bf16_accuracy" in row:
-        acc = row["bf16_accuracy"]
-        print("  bf16 vs fp32: " + ", ".join(f"{k} {v:.3g}" for k, v in acc.items()))
+        print("  bf16 vs fp32: " + format_values(row["bf16_accuracy"], ".3g"))
+
+
+#: Columns of the summary table: one line per network and dtype, median ms per stage.
+_TABLE_COLUMNS: tuple[Column, ...] = (
+    Column("size", 8),
+    Column("variant", 14),
+    Column("dtype", 10),
+    Column("params", 9, ">"),
+    Column("GMAC", 6, ">", ".2f"),
+    *(Column(s, 11, ">", ".1f") for s in (*STAGES, "total")),
+)
 
 
 def _print_table(results: list[dict]) -> None:
     print("\nmedian forward ms per stage (batch, threads and clock as above; '-' = stage absent; "
           "fp32_plain = BatchNorm kept, first layers after grouping)")
-    header = f"{'size':8} {'variant':14} {'dtype':10} {'params':>9} {'GMAC':>6} " + " ".join(
-        f"{s:>11}" for s in (*STAGES, "total")
-    )
-    print(header)
-    print("-" * len(header))
-    for row in results:
-        gmac = sum(row["macs"].values()) / 1e9
-        for d, ms in row["ms"].items():
-            cells = " ".join(f"{ms[s]:11.1f}" if s in ms else f"{'-':>11}" for s in (*STAGES, "total"))
-            print(f"{row['size']:8} {row['variant']:14} {d:10} {_fmt_int(row['params']):>9} "
-                  f"{gmac:6.2f} {cells}")
+    lines = [
+        {"size": row["size"], "variant": row["variant"], "dtype": d, "params": format_count(row["params"]),
+         "GMAC": sum(row["macs"].values()) / 1e9, **ms}
+        for row in results
+        for d, ms in row["ms"].items()
+    ]
+    print(format_table(_TABLE_COLUMNS, lines))
     if any("bf16_accuracy" in r for r in results):
         print("\nbf16 autocast vs fp32 (same weights): max |d| of score, baseline, approach, completion (m); "
               "width-bin agreement")

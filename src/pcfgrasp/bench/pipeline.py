@@ -44,6 +44,7 @@ import numpy as np
 import torch
 
 from pcfgrasp._runtime import tune_allocator
+from pcfgrasp.bench import Column, format_table, format_values
 from pcfgrasp.inference.filters import score_filter
 from pcfgrasp.inference.planner import GraspPlanner, PlannerConfig, _randomise_batchnorm
 from pcfgrasp.inference.preprocess import PreprocessConfig, object_points_from_depth, uncenter_poses
@@ -264,24 +265,24 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _print_row(row: dict[str, Any]) -> None:
-    ms = row["ms"]
-    print(f"  [{row['pipeline']} / {row['size']} / {row['dtype']}] "
-          + ", ".join(f"{k} {v:.1f}" for k, v in ms.items()) + " ms", flush=True)
+    print(f"  [{row['pipeline']} / {row['size']} / {row['dtype']}] {format_values(row['ms'], '.1f')} ms",
+          flush=True)
+
+
+#: Columns of the summary table (``ratio`` and ``paired`` blank where a row has none).
+_TABLE_COLUMNS: tuple[Column, ...] = (
+    Column("pipeline", 22),
+    Column("size", 8),
+    Column("dtype", 5),
+    *(Column(c, 11, ">", ".1f") for c in COLUMNS),
+    Column("ratio", 6, ">", ".2f", missing=""),
+    Column("ratio_paired_median", 6, ">", ".2f", missing="", title="paired"),
+    Column("min_total", 9, ">", ".1f", title="min total"),
+)
 
 
 def _print_table(rows: list[dict[str, Any]]) -> None:
     print("\nmedian ms per stage, object points -> final grasps ('-' = stage absent; ratio = total / "
           "PCF-Grasp total of the same size and dtype; paired = median of the run-by-run ratios; "
           "min total = the fastest run)")
-    cols = " ".join(f"{c:>11}" for c in COLUMNS)
-    head = f"{'pipeline':22} {'size':8} {'dtype':5} {cols} {'ratio':>6} {'paired':>6} {'min total':>9}"
-    print(head)
-    print("-" * len(head))
-    for r in rows:
-        cells = " ".join(f"{r['ms'][c]:11.1f}" if c in r["ms"] else f"{'-':>11}" for c in COLUMNS)
-        ratio = f"{r['ratio']:6.2f}" if "ratio" in r else f"{'':>6}"
-        if "ratio_paired_median" in r:
-            ratio += f" {r['ratio_paired_median']:6.2f}"
-        else:
-            ratio += f" {'':>6}"
-        print(f"{r['pipeline']:22} {r['size']:8} {r['dtype']:5} {cells} {ratio} {r['ms']['min_total']:9.1f}")
+    print(format_table(_TABLE_COLUMNS, ({**r, **r["ms"]} for r in rows)))

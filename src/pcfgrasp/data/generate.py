@@ -64,7 +64,10 @@ class GenerateConfig:
         n_verify: how many collision-free candidates are shake-tested in physics per object. Physics runs at
             about 3-5 grasps per core-second here, so verifying all 2000 candidates of 200 objects would take
             ~14 h on 2 cores; 128 (about 100 successes per object) fits the 2-hour budget.
-        min_success: objects with fewer successful grasps are skipped ("nothing graspable").
+        min_success: objects with fewer successful grasps are skipped ("nothing graspable"), after the
+            labeller's top-up: while fewer succeeded, another ``n_verify`` candidates are tested, up to
+            ``max_verify`` in all.
+        max_verify: the top-up's limit of verified candidates per object.
         extra_sources: additional objects, each ``"folder:PATH[:SCALE]"``, ``"pybullet_data"`` or
             ``"acronym:GRASP_DIR[:MESH_ROOT]"``; they go to the ``train`` split.
         max_extra: at most this many objects are taken from each extra source.
@@ -81,6 +84,7 @@ class GenerateConfig:
     n_candidates: int = 2000
     n_verify: int = 128
     min_success: int = 10
+    max_verify: int = 512
     extra_sources: tuple[str, ...] = ()
     max_extra: int = 1000
 
@@ -89,7 +93,7 @@ class GenerateConfig:
             v = getattr(self, key)
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                 raise ValueError(f"{key}: expected a non-negative integer, got {v!r}")
-        for key in ("n_views", "n_candidates", "n_verify", "min_success", "max_extra"):
+        for key in ("n_views", "n_candidates", "n_verify", "min_success", "max_verify", "max_extra"):
             v = getattr(self, key)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"{key}: expected a positive integer, got {v!r}")
@@ -263,7 +267,7 @@ def run_task(task: Task, root: str, config_dict: dict[str, Any], stages: tuple[s
 
         res.stage = "labels"
         t0 = time.perf_counter()
-        if task.source != "acronym" and "labels" in stages and not _grasps_valid(grasp_path):
+        if task.source != "acronym" and "labels" in stages and not _grasps_valid(grasp_path, config):
             seed = object_seed(config.seed, task.name, "labels")
             stats = _label(obj(), config, seed, grasp_path, mesh_path)
             res.n_candidates, res.n_verified = stats.get("n_candidates", 0), stats.get("n_verified", 0)
@@ -302,16 +306,27 @@ def run_task(task: Task, root: str, config_dict: dict[str, Any], stages: tuple[s
     return res
 
 
-def _grasps_valid(path: Path) -> bool:
+def _grasps_valid(path: Path, config: GenerateConfig | None = None) -> bool:
+    """Whether a grasp file is readable and complete.
+
+    With ``config``, a file with fewer than ``min_success`` successes is incomplete (it is relabelled with
+    the top-up) unless the top-up could not add more: ``max_verify`` candidates were verified, or the
+    count is not a whole number of ``n_verify`` batches (the candidate pool ran out).
+    """
     if not path.exists():
         return False
     try:
         from pcfgrasp.data.acronym import read_acronym
 
-        read_acronym(path, load_mesh=False)
-        return True
+        g = read_acronym(path, load_mesh=False)
     except (OSError, ValueError, KeyError):
         return False
+    if config is None:
+        return True
+    n = len(g.success)
+    if int(np.sum(g.success)) >= config.min_success or n >= max(config.max_verify, config.n_verify):
+        return True
+    return n % config.n_verify != 0
 
 
 def _label(obj, config: GenerateConfig, seed: int, out_path: Path, mesh_path: Path) -> dict[str, int]:
@@ -321,6 +336,8 @@ def _label(obj, config: GenerateConfig, seed: int, out_path: Path, mesh_path: Pa
     cfg = LabelConfig(
         n_candidates=config.n_candidates,
         n_verify=min(config.n_verify, config.n_candidates),
+        min_success=config.min_success,
+        max_verify=max(config.max_verify, config.n_verify),
         density=float(obj.density) if obj.density else 150.0,
         friction=float(obj.friction),
     )

@@ -40,6 +40,10 @@ class LabelConfig:
         n_candidates: collision-free antipodal candidates to draw (ACRONYM: 2000 per object).
         n_verify: how many of them to shake-test (a random subset; ``None``: all). Physics is the slow
             step (see ``docs/labeller_agreement.md`` for grasps/s), so large data sets may verify fewer.
+        min_success: top-up target: while fewer than this many verified grasps succeeded (with valid pad
+            contacts), another batch of ``n_verify`` unverified candidates is tested ...
+        max_verify: ... until this many were verified in all (``None``: no top-up). Objects with few
+            good grasps (a laptop: ~2 % of the candidates hold) would otherwise be lost from the data.
         density: object density, kg/m^3 (ACRONYM: 150).
         friction: object friction coefficient (ACRONYM: 1.0).
         contact_max_distance: a pad ray must hit within this distance, metres (METHOD.md: 0.08).
@@ -49,6 +53,8 @@ class LabelConfig:
 
     n_candidates: int = 2000
     n_verify: int | None = None
+    min_success: int = 0
+    max_verify: int | None = None
     density: float = 150.0
     friction: float = 1.0
     contact_max_distance: float = 0.08
@@ -60,6 +66,11 @@ class LabelConfig:
             raise ValueError(f"n_candidates: expected >= 1, got {self.n_candidates}")
         if self.n_verify is not None and int(self.n_verify) < 1:
             raise ValueError(f"n_verify: expected >= 1 or None, got {self.n_verify}")
+        ms = self.min_success
+        if isinstance(ms, bool) or not isinstance(ms, int) or ms < 0:
+            raise ValueError(f"min_success: expected a non-negative integer, got {self.min_success!r}")
+        if self.max_verify is not None and int(self.max_verify) < 1:
+            raise ValueError(f"max_verify: expected >= 1 or None, got {self.max_verify}")
         if not self.density > 0:
             raise ValueError(f"density: expected a positive density, got {self.density}")
         if not self.friction > 0:
@@ -136,23 +147,51 @@ def label_object(
     cands = sample_antipodal_grasps(mesh, int(cfg.n_candidates), cfg.antipodal, rng)
     seconds["sample"] = time.perf_counter() - t
     transforms = cands.transforms
+    rest = np.zeros(0, dtype=np.int64)
     if cfg.n_verify is not None and cfg.n_verify < len(transforms):
         pick = np.sort(rng.choice(len(transforms), size=int(cfg.n_verify), replace=False))
-        transforms = transforms[pick]
+        rest = np.setdiff1d(np.arange(len(transforms)), pick)
+        pool, transforms = transforms, transforms[pick]
     t = time.perf_counter()
+    batches: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    fc_valid: list[np.ndarray] = []
+    fc_points: list[np.ndarray] = []
+    t_contacts = 0.0
     if len(transforms):
         with GraspSimulator(mesh, cfg.shake, cfg.density, cfg.friction) as sim:
-            res = sim.run_many(transforms, MAX_OPENING, progress=progress)
-        success, displacement = res.success, res.displacement
+            batch = transforms
+            while True:
+                res = sim.run_many(batch, MAX_OPENING, progress=progress)
+                t0 = time.perf_counter()
+                fc = finger_contacts(mesh, batch, cfg.contact_max_distance)
+                t_contacts += time.perf_counter() - t0
+                batches.append((batch, res.success, res.displacement))
+                fc_valid.append(fc.valid)
+                fc_points.append(fc.points)
+                n_good = sum(int((b[1] & v).sum()) for b, v in zip(batches, fc_valid, strict=True))
+                n_done = sum(len(b[0]) for b in batches)
+                budget = 0 if cfg.max_verify is None else int(cfg.max_verify) - n_done
+                if n_good >= cfg.min_success or budget <= 0 or len(rest) == 0:
+                    break
+                # top-up: the next batch of unverified candidates (a seeded random subset, kept in order)
+                take = min(len(rest), budget, int(cfg.n_verify or len(rest)))
+                extra = np.sort(rng.choice(len(rest), size=take, replace=False))
+                batch = pool[rest[extra]]
+                rest = np.delete(rest, extra)
+        transforms = np.concatenate([b[0] for b in batches])
+        success = np.concatenate([b[1] for b in batches])
+        displacement = np.concatenate([b[2] for b in batches])
+        valid = np.concatenate(fc_valid)
+        points = np.concatenate(fc_points)
     else:
         success, displacement = np.zeros(0, dtype=bool), np.zeros(0)
-    seconds["physics"] = time.perf_counter() - t
-    t = time.perf_counter()
-    fc = finger_contacts(mesh, transforms, cfg.contact_max_distance)
-    contact_valid = success & fc.valid
-    contacts = fc.points.copy()
+        fc = finger_contacts(mesh, transforms, cfg.contact_max_distance)
+        valid, points = fc.valid, fc.points
+    seconds["physics"] = time.perf_counter() - t - t_contacts
+    seconds["contacts"] = t_contacts
+    contact_valid = success & valid
+    contacts = points.copy()
     contacts[~contact_valid] = np.nan
-    seconds["contacts"] = time.perf_counter() - t
     path = None
     if out_path is not None:
         t = time.perf_counter()

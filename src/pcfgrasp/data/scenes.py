@@ -266,9 +266,29 @@ def _support_hull(mesh: trimesh.Trimesh, max_faces: int = 600) -> trimesh.Trimes
     return trimesh.convex.convex_hull(v[np.sort(first)])
 
 
-def _stable_pose(mesh: trimesh.Trimesh, rng: np.random.Generator) -> tuple[np.ndarray, int, float]:
+def _inside(hull: trimesh.Trimesh, point: np.ndarray) -> bool:
+    """Whether ``point`` lies strictly inside the convex ``hull`` (trimesh's stable-pose test)."""
+    d = np.einsum("ij,ij->i", np.asarray(point) - hull.triangles_center, hull.face_normals)
+    return bool(np.all(d < 0))
+
+
+def stable_pose(mesh: trimesh.Trimesh, rng: np.random.Generator) -> tuple[np.ndarray, int, float]:
+    """A random stable resting pose of ``mesh`` on a horizontal plane, drawn with trimesh's probabilities.
+
+    Returns:
+        ``(T, index, probability)``: (4, 4) transform of the mesh frame (z up after it, resting on some
+        plane z = const), the pose's index in trimesh's list (-1 when none was found: identity) and its
+        probability.
+    """
     com = mesh.center_mass if mesh.is_watertight else mesh.centroid
-    transforms, probs = trimesh.poses.compute_stable_poses(_support_hull(mesh), center_mass=com)
+    hull = _support_hull(mesh)
+    if not _inside(hull, com):
+        # trimesh's sampler loops forever when the centre of mass is not strictly inside the hull (the
+        # coarsened hull of a bowl can cut it off): use the exact hull, else the hull's own centroid
+        hull = mesh.convex_hull
+        if not _inside(hull, com):
+            com = hull.centroid
+    transforms, probs = trimesh.poses.compute_stable_poses(hull, center_mass=com)
     probs = np.asarray(probs, dtype=np.float64)
     if len(transforms) == 0 or not np.all(np.isfinite(probs)) or probs.sum() <= 0:
         return np.eye(4), -1, 1.0
@@ -299,7 +319,7 @@ def make_scene(obj: ObjectSpec, config: ViewConfig | None = None, seed: int = 0)
         raise ValueError(f"config: expected a ViewConfig, got {type(config).__name__}")
     seed = _as_seed(seed)
     rng = np.random.default_rng([seed, 0x5CE4E])
-    T_rest, k, prob = _stable_pose(obj.mesh, rng)
+    T_rest, k, prob = stable_pose(obj.mesh, rng)
     yaw = rng.uniform(0.0, 2 * np.pi)
     c, s = np.cos(yaw), np.sin(yaw)
     T_yaw = np.array([[c, -s, 0, 0], [s, c, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]], dtype=np.float64)

@@ -11,13 +11,18 @@ Inputs (:func:`load_input`):
   :func:`load_input` first tries ``np.load(allow_pickle=False)`` and falls back to pickle only for a
   ``.npy`` that holds an object array, and only when ``allow_pickle=True`` (the default, for
   Contact-GraspNet's example files). Load pickled files only from sources you trust; ``.npz`` files are
-  always read without pickle.
+  always read without pickle. An empty, truncated or corrupt ``.npz`` / ``.npy`` (or one that is not
+  NumPy data at all) raises :class:`~pcfgrasp.errors.InputError` "<file>: unreadable file: not a
+  readable NumPy .npz archive (reason)" / "... .npy file (reason)".
 - a depth PNG (single channel, 16-bit, millimetres; ``depth_scale`` 0.001 by default) with
   ``intrinsics`` (a JSON/YAML file, dict, (3, 3) matrix or :class:`~pcfgrasp.camera.Intrinsics`) and a
   mask (PNG or array: non-zero = object, or ``== segment_id``).
 - a point cloud: ``.ply`` (read with trimesh), ``.pcd`` (own reader: ASCII and binary, fields x y z),
   ``.xyz`` / ``.txt`` (whitespace or comma separated, the first three columns), ``.npy`` (N, 3). Point
-  clouds must be in the camera frame of their view, metres.
+  clouds must be in the camera frame of their view, metres. :func:`load_input` keeps at most
+  ``max_points`` of them (default the planner's own input cap, ``PreprocessConfig.max_points`` = 50 000):
+  a bigger cloud is checked for NaN/inf block-wise in its file dtype and reduced to a seeded random subset
+  before the float64 conversion (a huge ``.npy`` is memory-mapped), so a 10-million-point file is cheap.
 
 Outputs (:func:`write_results`): a JSON file, an NPZ file and a GraspNet-API ``GraspGroup`` array
 (:func:`poses_to_graspnet`). Frames: ``camera`` is the OpenCV camera frame of the input (x right, y
@@ -68,7 +73,10 @@ class InputData:
         mask: (H, W) bool target-object mask, or ``None`` to use every valid pixel.
         segmap: (H, W) integer segmentation labels if the file had them.
         rgb: (H, W, 3) uint8 colour image if the file had one (not used by the planner).
-        points: (N, 3) float64 object points in metres, camera frame, for ``kind == "points"``.
+        points: (N, 3) float64 object points in metres, camera frame, for ``kind == "points"``; at most
+            ``max_points`` of :func:`load_input` (a random subset of a bigger cloud).
+        n_source_points: for ``kind == "points"``, the number of finite points the input held before
+            that subsampling (``len(points)`` when there was none); ``None`` for depth inputs.
     """
 
     source: Path
@@ -79,6 +87,7 @@ class InputData:
     segmap: np.ndarray | None = None
     rgb: np.ndarray | None = None
     points: np.ndarray | None = None
+    n_source_points: int | None = None
 
     def object_points(self, config: PreprocessConfig | None = None) -> np.ndarray:
         """(N, 3) object points in the camera frame, metres.
@@ -106,24 +115,151 @@ def _check_file(path: PathLike, name: str = "path") -> Path:
     return p
 
 
-def _np_load(path: Path, allow_pickle: bool) -> Any:
+#: First bytes of a ``.npy`` file.
+_NPY_MAGIC = b"\x93NUMPY"
+#: First bytes of a zip archive (an ``.npz``): with entries, or empty (``np.savez`` of nothing).
+_ZIP_MAGICS: tuple[bytes, ...] = (b"PK\x03\x04", b"PK\x05\x06")
+
+
+def _reason(exc: BaseException) -> str:
+    """``"Type: message"`` of an exception, first line only and at most 200 characters."""
+    text = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+    if len(text) > 200:
+        text = text[:197] + "..."
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+def _unreadable(path: Path, reason: str) -> InputError:
+    """The error for a file that is not valid NumPy data: names the file and says why."""
+    what = "NumPy .npz archive" if path.suffix.lower() == ".npz" else "NumPy .npy file"
+    return InputError(f"{path}: unreadable file: not a readable {what} ({reason})")
+
+
+def _npy_header(path: Path, size: int) -> tuple[tuple[int, ...], np.dtype] | None:
+    """``(shape, dtype)`` from the header of a ``.npy`` file of ``size`` bytes.
+
+    Returns ``None`` for a header version this check does not parse (3.0: left to ``np.load``).
+
+    Raises:
+        InputError: a malformed header, or less data than the header announces (a truncated file).
+    """
+    fmt = np.lib.format
     try:
-        return np.load(path, allow_pickle=False)
-    except ValueError as exc:
-        if path.suffix.lower() != ".npy" or "allow_pickle" not in str(exc):
-            raise InputError(f"{path}: unreadable NumPy file ({exc})") from exc
-        if not allow_pickle:
-            raise InputError(
-                f"{path}: holds a pickled object (a Contact-GraspNet style dict); unpickling can run "
-                "arbitrary code, so it is refused with allow_pickle=False. Re-save it as .npz, or pass "
-                "allow_pickle=True for a file you trust"
-            ) from exc
+        with open(path, "rb") as f:
+            version = fmt.read_magic(f)
+            if version == (1, 0):
+                shape, _, dtype = fmt.read_array_header_1_0(f)
+            elif version == (2, 0):
+                shape, _, dtype = fmt.read_array_header_2_0(f)
+            else:
+                return None
+            offset = f.tell()
     except Exception as exc:
-        raise InputError(f"{path}: unreadable NumPy file ({type(exc).__name__}: {exc})") from exc
+        raise _unreadable(path, f"malformed .npy header: {_reason(exc)}") from exc
+    if not dtype.hasobject:
+        need = math.prod(shape) * dtype.itemsize
+        if size - offset < need:
+            raise _unreadable(
+                path,
+                f"truncated: its header announces a {shape} {dtype} array, {need} bytes of data, but the "
+                f"file holds {size - offset}",
+            )
+    return tuple(shape), dtype
+
+
+def _np_load(path: Path, allow_pickle: bool, mmap_rows: int | None = None) -> Any:
+    """``np.load`` a ``.npy`` / ``.npz`` file without pickle where possible (see the module docstring).
+
+    The file type is told by its first bytes, not its name: a zip archive is opened as an ``NpzFile``
+    (never with pickle; its entries are read by :func:`_npz_arrays`), a ``.npy`` header is checked
+    against the file size first, and only an object array (or a raw pickle, ``ndarray.dump``) in a
+    ``.npy`` file is unpickled, and only with ``allow_pickle``.
+
+    Args:
+        path: the file.
+        allow_pickle: allow unpickling a ``.npy`` object array (a Contact-GraspNet style dict).
+        mmap_rows: memory-map (read-only) a plain ``.npy`` array with more than this many rows instead
+            of reading it, for huge point clouds that are subsampled next; ``None``: never.
+
+    Raises:
+        InputError: an empty, truncated or corrupt file, one that is not NumPy data, or a pickled one
+            without ``allow_pickle``; the message names the file and says why.
+    """
+    try:
+        size = path.stat().st_size
+        with open(path, "rb") as f:
+            head = f.read(len(_NPY_MAGIC))
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read the file ({_reason(exc)})") from exc
+    if size == 0:
+        raise _unreadable(path, "the file is empty")
+    if head.startswith(_ZIP_MAGICS):
+        try:
+            return np.load(path, allow_pickle=False)
+        except Exception as exc:
+            reason = f"truncated or corrupt: starts like a zip archive but cannot be opened; {_reason(exc)}"
+            raise _unreadable(path, reason) from exc
+    if head == _NPY_MAGIC:
+        header = _npy_header(path, size)
+        if header is not None and header[1].hasobject:
+            return _unpickle(path, allow_pickle)
+        mmap = (
+            header is not None and mmap_rows is not None and len(header[0]) == 2 and header[0][0] > mmap_rows
+        )
+        try:
+            try:
+                return np.load(path, allow_pickle=False, mmap_mode="r" if mmap else None)
+            except OSError:
+                if not mmap:
+                    raise
+                return np.load(path, allow_pickle=False)  # a file system without mmap support
+        except ValueError as exc:
+            if header is None and "allow_pickle" in str(exc):  # an object array under a 3.0 header
+                return _unpickle(path, allow_pickle)
+            raise _unreadable(path, _reason(exc)) from exc
+        except Exception as exc:
+            raise _unreadable(path, _reason(exc)) from exc
+    if path.suffix.lower() == ".npy":  # no NumPy header: maybe a raw pickle (ndarray.dump, pickle.dump)
+        if allow_pickle:
+            return _unpickle(path, True, "no .npy header or zip archive at its start, not a pickle either")
+        if head.startswith(b"\x80"):  # the PROTO opcode of pickle protocol 2 and later
+            return _unpickle(path, False)
+    raise _unreadable(path, "it starts with neither a .npy header nor a zip archive: not NumPy data")
+
+
+def _unpickle(path: Path, allow_pickle: bool, what: str = "pickled data that cannot be unpickled") -> Any:
+    """``np.load(path, allow_pickle=True)`` of a pickled ``.npy`` file, refused without ``allow_pickle``."""
+    if not allow_pickle:
+        raise InputError(
+            f"{path}: holds a pickled object (a Contact-GraspNet style dict); unpickling can run "
+            "arbitrary code, so it is refused with allow_pickle=False. Re-save it as .npz, or pass "
+            "allow_pickle=True for a file you trust"
+        )
     try:
         return np.load(path, allow_pickle=True)
     except Exception as exc:
-        raise InputError(f"{path}: unreadable pickled NumPy file ({type(exc).__name__}: {exc})") from exc
+        cause = exc.__cause__ or exc  # np.load wraps the UnpicklingError in one naming the file
+        raise _unreadable(path, f"{what}: {_reason(cause)}") from exc
+
+
+def _npz_arrays(path: Path, npz: Any) -> dict[str, np.ndarray]:
+    """Every entry of an open ``NpzFile`` (closed afterwards), or an InputError naming the bad entry."""
+    out: dict[str, np.ndarray] = {}
+    name = "?"
+    with npz:
+        try:
+            for name in npz.files:
+                out[name] = npz[name]
+        except ValueError as exc:
+            if "allow_pickle" in str(exc):
+                raise InputError(
+                    f"{path}: entry {name!r} holds pickled Python objects; .npz files are read without "
+                    "pickle (unpickling can run arbitrary code)"
+                ) from exc
+            raise _unreadable(path, f"entry {name!r}: {_reason(exc)}") from exc
+        except Exception as exc:
+            raise _unreadable(path, f"entry {name!r}: {_reason(exc)}") from exc
+    return out
 
 
 def _first_key(data: Mapping[str, Any], keys: Sequence[str]) -> Any:
@@ -351,35 +487,116 @@ def _points_array(points: object, name: str) -> np.ndarray:
     return arr.astype(np.float64)
 
 
-def _finite_points(pts: np.ndarray, where: str, drop_nonfinite: bool) -> np.ndarray:
-    finite = np.isfinite(pts).all(axis=1)
-    if not finite.all():
-        if not drop_nonfinite:
-            raise InputError(
-                f"{where}: {int((~finite).sum())} of {len(pts)} points contain NaN or inf; pass "
-                "drop_nonfinite=True to drop them (organised PCD clouds mark invalid points with NaN)"
-            )
-        pts = pts[finite]
-    if len(pts) == 0:
+#: Rows per block of the block-wise finiteness check of :func:`_cloud_points` (12 MiB of float32 x y z).
+_CHUNK_ROWS: int = 1 << 20
+
+
+def _check_max_points(max_points: object) -> int | None:
+    if max_points is None:
+        return None
+    if isinstance(max_points, bool) or not isinstance(max_points, (int, np.integer)) or max_points < 1:
+        raise ValueError(f"max_points: expected a positive integer or None, got {max_points!r}")
+    return int(max_points)
+
+
+def _cloud_points(
+    arr: np.ndarray,
+    where: str,
+    drop_nonfinite: bool,
+    max_points: int | None = None,
+    seed: int | np.random.Generator = 0,
+) -> tuple[np.ndarray, int]:
+    """The finite x y z rows of a numeric (N, C >= 3) array as float64, at most ``max_points`` of them.
+
+    Cheap for huge clouds: the finiteness check runs block-wise in the array's own dtype, and the
+    random subset (when more than ``max_points`` finite rows remain) is taken before the float64
+    conversion, so only the kept rows are converted. ``arr`` may be a read-only memory map.
+
+    Args:
+        arr: (N, C) numeric array, C >= 3 (the first three columns are x y z, metres).
+        where: the input's name for error messages.
+        drop_nonfinite: drop rows with NaN/inf coordinates instead of raising.
+        max_points: keep a uniformly random subset of this many finite rows (sorted, in file order)
+            when there are more; ``None`` keeps every row.
+        seed: seed (or Generator) of the subset: ``np.random.default_rng(seed).choice(n, max_points,
+            replace=False)``, the same draw as :func:`~pcfgrasp.inference.preprocess.prepare_points`.
+
+    Returns:
+        ``(points, n_finite)``: (M, 3) float64 points, ``M = min(n_finite, max_points)``, and the
+        number of finite rows before the subsampling.
+
+    Raises:
+        InputError: NaN/inf rows without ``drop_nonfinite``, or no (finite) row at all.
+    """
+    n = len(arr)
+    rows: np.ndarray | None = None  # None: every row, in order
+    n_finite = n
+    if arr.dtype.kind == "f":  # integers are always finite
+        finite: np.ndarray | None = None  # (N,) row mask, made at the first block with NaN/inf
+        for start in range(0, n, _CHUNK_ROWS):
+            ok = np.isfinite(arr[start : start + _CHUNK_ROWS, :3])
+            if ok.all():  # a flat reduction: fast (a row-wise .all(axis=1) over 3 columns is 15x slower)
+                continue
+            if finite is None:
+                finite = np.ones(n, dtype=bool)
+            finite[start : start + len(ok)] = ok[:, 0] & ok[:, 1] & ok[:, 2]
+        if finite is not None:
+            n_finite = int(np.count_nonzero(finite))
+            if not drop_nonfinite:
+                raise InputError(
+                    f"{where}: {n - n_finite} of {n} points contain NaN or inf; pass "
+                    "drop_nonfinite=True to drop them (organised PCD clouds mark invalid points with NaN)"
+                )
+            rows = np.flatnonzero(finite)
+            del finite
+    if n_finite == 0:
         raise InputError(f"{where}: the point cloud has no (finite) points")
-    return pts
+    if max_points is not None and n_finite > max_points:
+        rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+        sel = np.sort(rng.choice(n_finite, size=max_points, replace=False))
+        rows = sel if rows is None else rows[sel]
+    xyz = arr[:, :3] if rows is None else arr[rows, :3]
+    if isinstance(arr, np.memmap) and rows is None:
+        return np.array(xyz, dtype=np.float64), n_finite  # never return a view of the mapped file
+    return np.ascontiguousarray(xyz, dtype=np.float64), n_finite
 
 
-def read_point_cloud(path: PathLike, drop_nonfinite: bool = False) -> np.ndarray:
-    """Read a point cloud file: ``.ply``, ``.pcd``, ``.xyz`` / ``.txt`` or ``.npy`` (N, 3).
+def read_point_cloud(
+    path: PathLike,
+    drop_nonfinite: bool = False,
+    max_points: int | None = None,
+    seed: int = 0,
+) -> np.ndarray:
+    """Read a point cloud file: ``.ply``, ``.pcd``, ``.xyz`` / ``.txt`` or ``.npy`` (N, C >= 3).
 
     Args:
         path: the file.
         drop_nonfinite: drop points with NaN/inf coordinates instead of raising.
+        max_points: return a seeded, uniformly random subset of this many points (in file order) when
+            the file has more finite points; ``None`` (the default) returns every point.
+            :func:`load_input` passes the planner's input cap, ``PreprocessConfig.max_points``. With a
+            cap, a huge ``.npy`` cloud is memory-mapped, checked block-wise in its own dtype and only the
+            kept points are converted to float64 (a 10-million-point float32 ``.npy``: about 6 MiB of
+            allocations and 30 ms instead of 380 MiB and 270 ms, measured with tracemalloc).
+        seed: seed of that subset.
 
     Returns:
-        (N, 3) float64 points, N >= 1.
+        (N, 3) float64 points, 1 <= N (<= ``max_points``).
 
     Raises:
         FileNotFoundError: the file does not exist.
-        ValueError (:class:`~pcfgrasp.errors.InputError`): unknown format, unreadable content, no points,
+        ValueError (:class:`~pcfgrasp.errors.InputError`): unknown format, unreadable content (an empty,
+            truncated or corrupt ``.npy``: "unreadable file: not a readable NumPy .npy file"), no points,
             or NaN/inf points without ``drop_nonfinite``.
     """
+    return _read_point_cloud(path, drop_nonfinite, max_points, seed)[0]
+
+
+def _read_point_cloud(
+    path: PathLike, drop_nonfinite: bool, max_points: int | None, seed: int
+) -> tuple[np.ndarray, int]:
+    """:func:`read_point_cloud`, plus the number of finite points before the subsampling."""
+    max_points = _check_max_points(max_points)
     p = _check_file(path)
     ext = p.suffix.lower()
     if ext == ".pcd":
@@ -408,7 +625,10 @@ def read_point_cloud(path: PathLike, drop_nonfinite: bool = False) -> np.ndarray
             raise InputError(f"{p}: expected at least 3 columns (x y z), got {table.shape[1]}")
         pts = table[:, :3]
     elif ext == ".npy":
-        arr = _np_load(p, allow_pickle=False)
+        arr = _np_load(p, allow_pickle=False, mmap_rows=max_points)
+        if isinstance(arr, np.lib.npyio.NpzFile):
+            arr.close()
+            raise InputError(f"{p}: expected an (N, 3) numeric array, got an .npz archive")
         if (
             not isinstance(arr, np.ndarray)
             or arr.ndim != 2
@@ -416,10 +636,10 @@ def read_point_cloud(path: PathLike, drop_nonfinite: bool = False) -> np.ndarray
             or arr.dtype.kind not in "fiu"
         ):
             raise InputError(f"{p}: expected an (N, 3) numeric array, got {getattr(arr, 'shape', None)}")
-        pts = arr[:, :3].astype(np.float64)
+        pts = arr
     else:
         raise InputError(f"{p}: unknown point cloud format {ext!r} (expected .ply, .pcd, .xyz, .txt, .npy)")
-    return _finite_points(pts, str(p), drop_nonfinite)
+    return _cloud_points(pts, str(p), drop_nonfinite, max_points, seed)
 
 
 def write_point_cloud(path: PathLike, points: np.ndarray, binary: bool = True) -> Path:
@@ -489,6 +709,8 @@ def load_input(
     depth_scale: float | None = None,
     allow_pickle: bool = True,
     drop_nonfinite: bool = False,
+    max_points: int | None = PreprocessConfig.max_points,
+    seed: int = 0,
 ) -> InputData:
     """Read one planning input (see the module docstring for the formats).
 
@@ -505,17 +727,30 @@ def load_input(
         depth_scale: depth units to metres; default 1.0 for float depth, 0.001 for integer (mm) depth.
         allow_pickle: allow unpickling a ``.npy`` dict (see the module docstring's security note).
         drop_nonfinite: drop NaN/inf points of point clouds instead of raising.
+        max_points: point-cloud inputs with more finite points are reduced to a seeded, uniformly random
+            subset of this many (in file order) while reading, before the float64 conversion; default
+            the planner's own input cap ``PreprocessConfig.max_points`` (50 000), which it would apply
+            anyway; ``None`` keeps every point. Pass ``config.preprocess.max_points`` when planning with
+            another cap. The random draw is the planner's (same seed, same subset), but the planner then
+            sees a cloud of ``max_points`` points, so its outlier rule is not scaled by the subsampling
+            ratio (``keep_ratio``, see :class:`~pcfgrasp.inference.preprocess.PreprocessConfig`); pass
+            ``None`` to reproduce the planner's result on the full cloud exactly.
+            :attr:`InputData.n_source_points` keeps the original count. Depth inputs are not affected.
+        seed: seed of that subset (``PlannerConfig.seed`` has the same default, 0).
 
     Returns:
         :class:`InputData`.
 
     Raises:
         FileNotFoundError: a missing input, mask or intrinsics file (the message names it).
-        ValueError: unknown format, unreadable file, K not 3x3, mask and depth shapes differ, an empty
+        ValueError: unknown format, unreadable file (an empty, truncated or corrupt ``.npz`` / ``.npy``
+            raises :class:`~pcfgrasp.errors.InputError` "<file>: unreadable file: not a readable NumPy
+            .npz archive / .npy file (reason)"), K not 3x3, mask and depth shapes differ, an empty
             mask, no valid depth (in the mask), NaN/inf points, missing intrinsics or segment id.
     """
     p = _check_file(path)
     ext = p.suffix.lower()
+    max_points = _check_max_points(max_points)
     if segment_id is not None and (isinstance(segment_id, bool) or int(segment_id) != segment_id):
         raise ValueError(f"segment_id: expected an integer label, got {segment_id!r}")
     K_override, size = (None, None) if intrinsics is None else read_intrinsics(intrinsics)
@@ -525,17 +760,14 @@ def load_input(
             raise ValueError(
                 "mask: only depth inputs take a mask (a point cloud should hold the object only)"
             )
-        return InputData(source=p, kind="points", points=read_point_cloud(p, drop_nonfinite))
+        pts, n_source = _read_point_cloud(p, drop_nonfinite, max_points, seed)
+        return InputData(source=p, kind="points", points=pts, n_source_points=n_source)
 
     data: dict[str, Any]
     if ext in ARRAY_SUFFIXES:
-        loaded = _np_load(p, allow_pickle)
+        loaded = _np_load(p, allow_pickle, mmap_rows=max_points)
         if isinstance(loaded, np.lib.npyio.NpzFile):
-            try:
-                with loaded:
-                    data = {k: loaded[k] for k in loaded.files}
-            except Exception as exc:
-                raise InputError(f"{p}: unreadable .npz entry ({type(exc).__name__}: {exc})") from exc
+            data = _npz_arrays(p, loaded)
         elif isinstance(loaded, np.ndarray) and loaded.dtype == object:
             item = loaded.item() if loaded.shape == () else None
             if not isinstance(item, Mapping):
@@ -544,10 +776,14 @@ def load_input(
         elif isinstance(loaded, np.ndarray) and loaded.ndim == 2 and loaded.shape[1] == 3:
             if mask is not None:
                 raise ValueError("mask: only depth inputs take a mask")
-            pts = _finite_points(_points_array(loaded, str(p)), str(p), drop_nonfinite)
-            return InputData(source=p, kind="points", points=pts)
+            if loaded.dtype.kind not in "fiu":
+                raise ValueError(
+                    f"{p}: expected a numeric (N, 3) array, got shape {loaded.shape} dtype {loaded.dtype}"
+                )
+            pts, n_source = _cloud_points(loaded, str(p), drop_nonfinite, max_points, seed)
+            return InputData(source=p, kind="points", points=pts, n_source_points=n_source)
         elif isinstance(loaded, np.ndarray) and loaded.ndim == 2:
-            data = {"depth": loaded}
+            data = {"depth": np.array(loaded) if isinstance(loaded, np.memmap) else loaded}
         else:
             raise InputError(f"{p}: expected a dict, an (N, 3) cloud or an (H, W) depth image")
     elif ext in IMAGE_SUFFIXES:
@@ -573,10 +809,10 @@ def load_input(
         if mask is not None:
             raise ValueError("mask: only depth inputs take a mask")
         pts = np.asarray(cloud)
-        if pts.dtype.kind not in "fiu" or pts.shape[-1] != 3:
+        if pts.dtype.kind not in "fiu" or pts.ndim == 0 or pts.shape[-1] != 3:
             raise InputError(f"{p}: 'xyz' must be an (N, 3) numeric array, got shape {pts.shape}")
-        pts = _finite_points(pts.reshape(-1, 3).astype(np.float64), str(p), drop_nonfinite)
-        return InputData(source=p, kind="points", points=pts)
+        pts, n_source = _cloud_points(pts.reshape(-1, 3), str(p), drop_nonfinite, max_points, seed)
+        return InputData(source=p, kind="points", points=pts, n_source_points=n_source)
 
     depth = _depth_metres(depth_raw, depth_scale, f"{p}: depth")
     K = K_override
@@ -902,8 +1138,10 @@ def read_results(path: PathLike) -> dict[str, Any]:
             )
         return res
     if ext == ".npz":
-        with _np_load(p, allow_pickle=False) as z:
-            res = {k: z[k] for k in z.files}
+        loaded = _np_load(p, allow_pickle=False)
+        if not isinstance(loaded, np.lib.npyio.NpzFile):
+            raise _unreadable(p, "it holds a single .npy array")
+        res = _npz_arrays(p, loaded)
         if "metadata_json" in res:
             res["metadata"] = json.loads(str(res.pop("metadata_json")))
         return res

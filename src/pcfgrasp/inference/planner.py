@@ -71,6 +71,7 @@ from pcfgrasp.models import (
     build_model,
     load_model,
     prepare_for_inference,
+    read_config,
 )
 from pcfgrasp.models.grasp_net import decode_grasps
 
@@ -494,6 +495,10 @@ class GraspPlanner:
                 + _TRAIN_HINT.format(path=grasp)
             )
         completion = paths["completion"] if paths["completion"].is_file() else None
+        if completion is None and getattr(read_config(grasp), "variant", "pointnet") != "pointnet":
+            # shipped grasp weights share the default completion network (saved without their own copy)
+            shared = pretrained_paths("default", weights_dir)["completion"]
+            completion = shared if shared.is_file() else None
         dev = _resolve_device(device)
         stamp = grasp.stat().st_mtime_ns + (completion.stat().st_mtime_ns if completion else 0)
         key = (str(grasp.resolve()), stamp, str(completion), str(dev))

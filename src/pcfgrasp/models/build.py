@@ -38,6 +38,11 @@ FORMAT_VERSION: str = "1"
 _META_CONFIG = "pcfgrasp_config"
 _META_FORMAT = "pcfgrasp_format_version"
 _META_VERSION = "pcfgrasp_version"
+_META_DTYPE = "pcfgrasp_storage_dtype"
+_META_COMPLETION = "pcfgrasp_completion_included"
+_COMPLETION_PREFIX = "completion."
+#: Storage types :func:`save_model` accepts; weights are always loaded as float32.
+STORAGE_DTYPES: dict[str, torch.dtype] = {"float32": torch.float32, "float16": torch.float16}
 
 
 def build_model(
@@ -93,16 +98,28 @@ def _config_of(model: nn.Module) -> GraspNetConfig | CompletionConfig:
     return config
 
 
-def save_model(model: GraspNet | CompletionNet, path: str | Path) -> Path:
+def save_model(
+    model: GraspNet | CompletionNet,
+    path: str | Path,
+    dtype: str = "float32",
+    include_completion: bool = True,
+) -> Path:
     """Save a network's weights (safetensors) and config (JSON, also in the safetensors metadata).
 
     Args:
         model: a network from :func:`build_model` (not one from ``prepare_for_inference``).
         path: a directory (created if needed) or a ``.safetensors`` file name.
+        dtype: storage type of floating-point tensors: ``"float32"`` or ``"float16"`` (half the size,
+            for shipped weights: relative rounding 5e-4; tensors beyond float16's range stay float32).
+        include_completion: for a grasp network, also store the frozen completion network's weights.
+            ``False`` stores only the grasp network's own weights; :func:`load_model` then needs a
+            ``completion_checkpoint`` (the shipped weights share one completion network this way).
 
     Returns:
         The path of the ``.safetensors`` file.
     """
+    if dtype not in STORAGE_DTYPES:
+        raise ValueError(f"dtype: expected one of {tuple(STORAGE_DTYPES)}, got {dtype!r}")
     if is_prepared(model):
         raise ValueError("model: an inference-prepared (BatchNorm-folded) network cannot be saved; "
                          "save the original network")
@@ -113,13 +130,26 @@ def save_model(model: GraspNet | CompletionNet, path: str | Path) -> Path:
     weights, meta_path = checkpoint_paths(path)
     weights.parent.mkdir(parents=True, exist_ok=True)
     state = {k: v.detach().contiguous().cpu() for k, v in model.state_dict().items()}
+    with_completion = bool(include_completion) or not isinstance(model, GraspNet) or model.completion is None
+    if not with_completion:
+        state = {k: v for k, v in state.items() if not k.startswith(_COMPLETION_PREFIX)}
+    target = STORAGE_DTYPES[dtype]
+    for k, v in state.items():
+        if v.is_floating_point() and v.dtype != target and (
+            target != torch.float16 or float(v.abs().max() if v.numel() else 0) < 6e4
+        ):
+            state[k] = v.to(target)
     data = config_to_dict(config)
     data["format_version"] = FORMAT_VERSION
     data["pcfgrasp_version"] = __version__
+    data["storage_dtype"] = dtype
+    data["completion_included"] = with_completion
     metadata = {
         _META_CONFIG: json.dumps(config_to_dict(config)),
         _META_FORMAT: FORMAT_VERSION,
         _META_VERSION: __version__,
+        _META_DTYPE: dtype,
+        _META_COMPLETION: "1" if with_completion else "0",
     }
     save_file(state, str(weights), metadata=metadata)
     meta_path.write_text(json.dumps(data, indent=2) + "\n")
@@ -165,6 +195,18 @@ def load_model(
         config = dataclasses.replace(config, completion_checkpoint=None)
     model = build_model(config)
     state = load_file(str(weights), device="cpu")
+    state = {k: (v.float() if v.is_floating_point() else v) for k, v in state.items()}
+    needs_completion = isinstance(model, GraspNet) and model.completion is not None and not any(
+        k.startswith(_COMPLETION_PREFIX) for k in state
+    )
+    if needs_completion:
+        if completion_checkpoint is None:
+            raise ValueError(
+                f"completion_checkpoint: {weights} holds the grasp network without its completion network; "
+                "give the completion checkpoint it was trained with"
+            )
+        state.update({k: v.detach().clone() for k, v in model.state_dict().items()
+                      if k.startswith(_COMPLETION_PREFIX)})  # placeholders, replaced below
     try:
         model.load_state_dict(state, strict=True)
     except RuntimeError as exc:

@@ -39,11 +39,11 @@ from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
-import pybullet
 import trimesh
 
 from pcfgrasp.geometry import MAX_OPENING, matrix_to_quaternion
 from pcfgrasp.gripper import PANDA, PandaGripper
+from pcfgrasp.simulation.bodies import compound_shape
 from pcfgrasp.simulation.hand import PandaHand, new_client
 
 __all__ = [
@@ -521,7 +521,7 @@ class GraspSimulator:
         self._moments = np.maximum(moments, 1e-12)
         self.friction = cfg.object_friction if cfg.object_friction is not None else float(friction)
         self.n_parts = len(parts)
-        self.body = self._make_body(self._compound_shape(parts))
+        self.body = self._make_body(compound_shape(c, parts))
         # Dense surface points (frame W, object at rest) to place the fingers just outside the object.
         n_samples = int(np.clip(mesh.area / cfg.sample_area, 2000, 100_000))
         samples, _ = trimesh.sample.sample_surface(mesh, n_samples, seed=0)
@@ -572,30 +572,6 @@ class GraspSimulator:
         x = p[strip, 0]
         q = min(half, max(0.0, -x.min(), x.max()) + self.config.preclose_gap)
         return q, q
-
-    def _compound_shape(self, parts: list[trimesh.Trimesh]) -> int:
-        c = self.client
-        if len(parts) == 1:
-            return c.createCollisionShape(pybullet.GEOM_MESH, vertices=np.asarray(parts[0].vertices).tolist())
-        # createCollisionShapeArray has no vertex input: write the hulls to one OBJ (one object per hull),
-        # which PyBullet turns into a compound of convex hulls.
-        tmp = tempfile.mkdtemp(prefix="pcfgrasp_obj_")
-        path = os.path.join(tmp, "parts.obj")
-        try:
-            lines = []
-            offset = 1
-            for i, p in enumerate(parts):
-                lines.append(f"o part{i}")
-                lines.extend(f"v {x:.9g} {y:.9g} {z:.9g}" for x, y, z in np.asarray(p.vertices))
-                lines.extend(f"f {a + offset} {b + offset} {d + offset}" for a, b, d in np.asarray(p.faces))
-                offset += len(p.vertices)
-            with open(path, "w") as f:
-                f.write("\n".join(lines) + "\n")
-            return c.createCollisionShape(pybullet.GEOM_MESH, fileName=path)
-        finally:
-            if os.path.exists(path):
-                os.unlink(path)
-            os.rmdir(tmp)
 
     def close(self) -> None:
         """Disconnect the PyBullet client."""

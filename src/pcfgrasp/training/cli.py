@@ -39,6 +39,9 @@ def _add_common(p: argparse.ArgumentParser, stage: str) -> None:
     p.add_argument(
         "--max-steps", type=int, default=None, help="stop after this many optimiser steps in total"
     )
+    p.add_argument(
+        "--max-minutes", type=float, default=None, help="stop (validate, save) after this many minutes"
+    )
     p.add_argument("--batch-size", type=int, default=None, help="views per step and process")
     p.add_argument("--workers", type=int, default=None, help="data-loader worker processes per process")
     p.add_argument("--lr", type=float, default=None, help="base learning rate")
@@ -82,6 +85,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     s.add_argument("--data", default=None)
     s.add_argument("--out", default=None)
     s.set_defaults(func=_show)
+    e = sub.add_parser(
+        "export",
+        help="write a run's best network as shipped weights (<name>_grasp/_completion.safetensors)",
+        description="Export a trained run as pretrained weights loadable with "
+        "GraspPlanner.from_pretrained(NAME). Grasp networks are stored without their frozen "
+        "completion network, which is shared with the 'default' completion weights (the same network).",
+    )
+    e.add_argument("run", metavar="RUN", help="run directory (its best/, else last/) or checkpoint")
+    e.add_argument("name", metavar="NAME", help="weights name, e.g. default or compact_pointnet")
+    e.add_argument("--weights-dir", default=None, help="target folder (default: the package's weights/)")
+    e.add_argument("--dtype", choices=("float16", "float32"), default="float16", help="storage type")
+    e.set_defaults(func=_export)
     parser.set_defaults(func=lambda args: parser.print_help() or 0)
 
 
@@ -91,6 +106,7 @@ def _overrides(args: argparse.Namespace) -> dict[str, Any]:
         "out": "out",
         "epochs": "epochs",
         "max_steps": "max_steps",
+        "max_minutes": "max_minutes",
         "batch_size": "batch_size",
         "workers": "workers",
         "lr": "lr",
@@ -145,6 +161,39 @@ def _list_configs(args: argparse.Namespace) -> int:
             else f"{getattr(model, 'size', '?')} {getattr(model, 'variant', '?')}"
         )
         print(f"{name:28s} {cfg.stage:10s} {what}")
+    return 0
+
+
+def _export(args: argparse.Namespace) -> int:
+    import torch
+
+    from pcfgrasp.inference.planner import pretrained_paths
+    from pcfgrasp.models import CompletionNet, GraspNet, load_model, save_model
+    from pcfgrasp.training.checkpoint import resolve_model_checkpoint
+
+    src = resolve_model_checkpoint(args.run)
+    model = load_model(src)
+    paths = pretrained_paths(args.name, args.weights_dir)
+    if isinstance(model, CompletionNet):
+        out = save_model(model, paths["completion"], dtype=args.dtype)
+    else:
+        assert isinstance(model, GraspNet)
+        if model.completion is not None:
+            shared = pretrained_paths("default", args.weights_dir)["completion"]
+            if not shared.is_file():
+                raise FileNotFoundError(f"run: no shared completion weights at {shared}; export those first")
+            ref = load_model(shared)
+            mine = model.completion.state_dict()
+            same = ref.config == model.completion.config and all(
+                torch.equal(v.float(), mine[k].float()) for k, v in ref.state_dict().items()
+            )
+            if not same:
+                raise ValueError(
+                    f"run: its frozen completion network differs from {shared}; train it with that "
+                    "completion checkpoint (or export the completion as NAME_completion first)"
+                )
+        out = save_model(model, paths["grasp"], dtype=args.dtype, include_completion=False)
+    print(f"wrote {out} ({out.stat().st_size / 1e6:.1f} MB) from {src}")
     return 0
 
 

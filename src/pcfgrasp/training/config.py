@@ -284,6 +284,8 @@ class TrainConfig:
         epochs: passes over the training split.
         max_steps: stop after this many optimiser steps in total, or None. The schedule still spans
             ``epochs``, so a run stopped early and resumed is the same as one uninterrupted run.
+        max_minutes: also stop (validate, save) once this run has trained for this many wall-clock
+            minutes, or None: for time-boxed training on a laptop; resume to continue.
         lr: base learning rate of AdamW (the paper: 1e-4).
         weight_decay: AdamW's decoupled weight decay (the paper: 5e-4).
         betas: AdamW's moment coefficients.
@@ -322,6 +324,7 @@ class TrainConfig:
     val_batch_size: int | None = None
     epochs: int = 100
     max_steps: int | None = None
+    max_minutes: float | None = None
     lr: float = 1e-4
     weight_decay: float = 5e-4
     betas: tuple[float, float] = (0.9, 0.999)
@@ -367,6 +370,11 @@ class TrainConfig:
         _opt_pos_int(self.val_batch_size, "val_batch_size")
         _pos_int(self.epochs, "epochs")
         _opt_pos_int(self.max_steps, "max_steps")
+        if self.max_minutes is not None and not (
+            isinstance(self.max_minutes, int | float) and not isinstance(self.max_minutes, bool)
+            and self.max_minutes > 0
+        ):
+            raise ValueError(f"max_minutes: expected a positive number of minutes, got {self.max_minutes!r}")
         _set(self, "lr", _float(self.lr, "lr", lo=0.0, lo_open=True))
         _set(self, "weight_decay", _float(self.weight_decay, "weight_decay", lo=0.0))
         try:

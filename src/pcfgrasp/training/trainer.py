@@ -632,8 +632,16 @@ class Trainer:
         t_run, steps_run, samples_run = time.perf_counter(), 0, 0
         t_log, n_log = time.perf_counter(), 0
         acc: dict[str, float] = {}
+
+        def out_of_time() -> bool:
+            """``max_minutes`` reached (rank 0 decides, so that every rank stops at the same step)."""
+            if c.max_minutes is None:
+                return False
+            late = (time.perf_counter() - t_run) / 60.0 >= c.max_minutes
+            return bool(dist_utils.all_gather_objects(late, ctx)[0]) if ctx.world_size > 1 else late
+
         try:
-            while st.epoch < c.epochs and st.step < end_step:
+            while st.epoch < c.epochs and st.step < end_step and not out_of_time():
                 sampler = self._train_sampler(st.epoch, st.batch_in_epoch)
                 epoch_batches = sampler.total_batches()
                 for batch in self._loader(self.train_samples, sampler):
@@ -663,8 +671,10 @@ class Trainer:
                     if c.checkpoint_every and st.step % c.checkpoint_every == 0:
                         self._save("last")
                         saved_step = st.step
-                    if st.step >= end_step:
+                    if st.step >= end_step or out_of_time():
                         break
+                if out_of_time() and st.batch_in_epoch < epoch_batches:
+                    break
                 if st.batch_in_epoch >= epoch_batches:
                     st.epoch += 1
                     st.batch_in_epoch = 0

@@ -1,0 +1,82 @@
+"""``pcfgrasp sim``: the paper's robot experiments in PyBullet (:mod:`pcfgrasp.simulation.experiments`)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``sim table1|table3|cameras|clutter|methods``."""
+    from pcfgrasp.simulation.experiments import EXPERIMENTS
+
+    parser = subparsers.add_parser("sim", help="simulated robot grasp experiments (Panda arm, PyBullet)")
+    sub = parser.add_subparsers(dest="sim_command", metavar="EXPERIMENT")
+    helps = {
+        "table1": "ten categories x N trials, camera opposite the robot (Table I analog)",
+        "table3": "ablation: score filter on/off, PCF vs PointNet, grasping on the completion (Table III)",
+        "cameras": "three camera placements; out-of-workspace failures with and without the filters",
+        "clutter": "shelter / close clutter removal (Table II analog); --trials = rounds per scenario",
+    }
+    for name in EXPERIMENTS:
+        p = sub.add_parser(name, help=helps[name], description=helps[name])
+        p.add_argument("--out", default=None, help=f"output folder (default runs/sim/{name}); reruns resume")
+        p.add_argument(
+            "--trials",
+            type=int,
+            default=10 if name == "clutter" else 50,
+            help="trials per category (clutter: rounds per scenario)",
+        )
+        p.add_argument("--methods", default=None, help="comma-separated methods (see `pcfgrasp sim methods`)")
+        p.add_argument("--categories", default=None, help="comma-separated categories (default: the ten)")
+        p.add_argument("--cameras", default=None, help="comma-separated placements: opposite,right,robot")
+        p.add_argument("--workers", type=int, default=2, help="parallel processes (default 2)")
+        p.add_argument("--seed", type=int, default=0)
+        p.add_argument("--noise", choices=("sensor", "gaussian", "none"), default="sensor")
+        p.add_argument(
+            "--no-collision-filter",
+            action="store_true",
+            help="do not reject grasps that collide with the observed scene",
+        )
+        p.add_argument("--weights-dir", default=None, help="folder with <name>_grasp.safetensors weights")
+        p.set_defaults(func=_run, experiment=name)
+    m = sub.add_parser("methods", help="list the methods and whether their weights are installed")
+    m.set_defaults(func=_methods)
+    parser.set_defaults(func=lambda args: parser.print_help() or 0)
+
+
+def _split(s: str | None) -> tuple[str, ...]:
+    return tuple(x.strip() for x in s.split(",") if x.strip()) if s else ()
+
+
+def _run(args: argparse.Namespace) -> int:
+    from pcfgrasp.data.objects import TEST_CATEGORIES
+    from pcfgrasp.simulation.cell import CellConfig
+    from pcfgrasp.simulation.experiments import ExperimentConfig, run_experiment
+
+    config = ExperimentConfig(
+        experiment=args.experiment,
+        methods=_split(args.methods),
+        categories=_split(args.categories) or TEST_CATEGORIES,
+        trials=args.trials,
+        cameras=_split(args.cameras),
+        seed=args.seed,
+        workers=args.workers,
+        collision_filter=not args.no_collision_filter,
+        cell=CellConfig(noise=args.noise),
+        weights_dir=args.weights_dir,
+    )
+    out = Path(args.out or f"runs/sim/{args.experiment}")
+    summary = run_experiment(config, out)
+    print((out / "table.md").read_text())
+    print(f"wrote {out / 'trials.jsonl'}, {out / 'summary.json'}, {out / 'table.md'}, {out / 'chart.png'}")
+    return 0 if summary["methods"] else 2
+
+
+def _methods(args: argparse.Namespace) -> int:
+    from pcfgrasp.simulation.experiments import METHODS, method_available
+
+    for name, spec in METHODS.items():
+        ok, why = method_available(name)
+        print(f"{name:18s} {spec.description}{'' if ok else '  [' + why + ']'}")
+    return 0

@@ -1,0 +1,754 @@
+"""The paper's robot experiments (METHOD.md section 6) in simulation: trials, tables, charts.
+
+Experiments (each one command of ``pcfgrasp sim``, writing ``trials.jsonl``, ``summary.json``,
+``table.md`` and ``chart.png`` into its output folder):
+
+- ``table1``: the ten test categories x N trials, camera opposite the robot; methods ``pcf`` (the full
+  method: PCF network + score filter), ``pointnet`` (the Contact-GraspNet-like baseline), ``on_completion``
+  and ``antipodal`` (non-learned floor).
+- ``table3``: the ablation: ``pcf`` with and without the score filter, ``pointnet`` with and without it,
+  ``on_completion``.
+- ``cameras``: the three camera placements (Fig. 10/12): success and out-of-workspace (unreachable)
+  failures per method, with and without the score filter and with the reachability filter.
+- ``clutter``: "shelter" and "close" scenes of 6-8 objects, removed one at a time (Table II): grasp
+  success rate and share of objects cleared (a round ends after two consecutive failures).
+
+A single-object trial is identified by ``(camera, category, trial)``; its seed (object instance, stable
+pose, position, camera jitter, depth noise) derives from the experiment seed and that key only, so every
+method sees the same scene and an interrupted run resumes by skipping the trials already in
+``trials.jsonl``. Each trial's record is appended as soon as it ends.
+
+Every method uses the planner's collision filter against the observed scene (the table included): the
+training labels know nothing of the table, and a grasp through the table is not a fair test of any
+method. Disable with ``collision_filter=False``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+import zlib
+from collections import Counter, defaultdict
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pcfgrasp.data.objects import CATEGORIES, TEST_CATEGORIES, UNSEEN_CATEGORIES, make_object
+from pcfgrasp.simulation.cell import CAMERA_PLACEMENTS, CellConfig, RobotCell
+
+__all__ = [
+    "EXPERIMENTS",
+    "METHODS",
+    "ExperimentConfig",
+    "MethodSpec",
+    "run_clutter_round",
+    "run_experiment",
+    "run_trial",
+    "summarise",
+]
+
+
+@dataclass(frozen=True)
+class MethodSpec:
+    """A grasp method under test.
+
+    Attributes:
+        name: its name in tables.
+        kind: ``"network"`` (a :class:`~pcfgrasp.inference.GraspPlanner` with shipped weights),
+            ``"antipodal"`` (the geometric baseline) or ``"random"`` (untrained random network: harness
+            tests only).
+        weights: shipped weights name (``pcfgrasp/weights/<weights>_grasp.safetensors``) or, for
+            ``"random"``, the variant.
+        score_filter: apply the paper's score filter (METHOD.md section 4).
+        reachability: apply the planner's IK reachability filter (beyond the paper).
+        description: one line for the tables.
+    """
+
+    name: str
+    kind: str
+    weights: str = ""
+    score_filter: bool = True
+    reachability: bool = False
+    description: str = ""
+
+
+METHODS: dict[str, MethodSpec] = {
+    m.name: m
+    for m in (
+        MethodSpec("pcf", "network", "default", True, False, "PCF-Grasp: PCF network + score filter"),
+        MethodSpec("pcf_noscf", "network", "default", False, False, "PCF network, no score filter"),
+        MethodSpec("pcf_reach", "network", "default", True, True, "PCF + score filter + IK reachability"),
+        MethodSpec("pcf_noscf_reach", "network", "default", False, True, "PCF + IK reachability only"),
+        MethodSpec(
+            "pointnet",
+            "network",
+            "compact_pointnet",
+            False,
+            False,
+            "Contact-GraspNet-like (no PCF), no score filter",
+        ),
+        MethodSpec(
+            "pointnet_scf", "network", "compact_pointnet", True, False, "Contact-GraspNet-like + score filter"
+        ),
+        MethodSpec(
+            "on_completion",
+            "network",
+            "compact_on_completion",
+            True,
+            False,
+            "grasps predicted on the completion points + score filter",
+        ),
+        MethodSpec("antipodal", "antipodal", "", False, False, "antipodal sampling on the observed cloud"),
+        MethodSpec("antipodal_scf", "antipodal", "", True, False, "antipodal sampling + score filter"),
+        MethodSpec("random_pcf", "random", "pcf", True, False, "UNTRAINED random PCF network (tests)"),
+    )
+}
+
+#: Default methods of each experiment.
+EXPERIMENTS: dict[str, tuple[str, ...]] = {
+    "table1": ("pcf", "pointnet", "on_completion", "antipodal"),
+    "table3": ("pcf", "pcf_noscf", "pointnet_scf", "pointnet", "on_completion"),
+    "cameras": ("pcf", "pcf_noscf", "pointnet_scf", "pointnet", "pcf_reach", "pcf_noscf_reach"),
+    "clutter": ("pcf", "pointnet", "antipodal"),
+}
+CLUTTER_SCENARIOS: tuple[str, ...] = ("shelter", "close")
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """One experiment run (saved in its ``summary.json``).
+
+    Attributes:
+        experiment: one of :data:`EXPERIMENTS`.
+        methods: method names (:data:`METHODS`); default the experiment's.
+        categories: object categories (default the paper's ten test categories).
+        trials: trials per category (paper: 50) or, for ``clutter``, rounds per scenario.
+        cameras: camera placements (``cameras`` experiment: all three; else ``("opposite",)``).
+        scenarios: clutter scenarios.
+        seed: master seed.
+        workers: parallel worker processes (1 = in this process).
+        collision_filter: use the planner's collision filter (see the module docstring).
+        max_grasps: grasps each method returns (the best is executed).
+        cell: simulated cell settings (its ``camera`` is overridden per trial).
+        weights_dir: folder of the weights (default: the package's).
+    """
+
+    experiment: str = "table1"
+    methods: tuple[str, ...] = ()
+    categories: tuple[str, ...] = TEST_CATEGORIES
+    trials: int = 50
+    cameras: tuple[str, ...] = ()
+    scenarios: tuple[str, ...] = CLUTTER_SCENARIOS
+    seed: int = 0
+    workers: int = 2
+    collision_filter: bool = True
+    max_grasps: int = 20
+    cell: CellConfig = field(default_factory=CellConfig)
+    weights_dir: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.experiment not in EXPERIMENTS:
+            raise ValueError(f"experiment: expected one of {tuple(EXPERIMENTS)}, got {self.experiment!r}")
+        methods = tuple(self.methods) or EXPERIMENTS[self.experiment]
+        bad = [m for m in methods if m not in METHODS]
+        if bad:
+            raise ValueError(f"methods: unknown {bad}; expected some of {tuple(METHODS)}")
+        object.__setattr__(self, "methods", methods)
+        cats = tuple(self.categories)
+        bad = [c for c in cats if c not in CATEGORIES]
+        if bad or not cats:
+            raise ValueError(f"categories: unknown {bad}; expected some of {CATEGORIES}")
+        object.__setattr__(self, "categories", cats)
+        cams = tuple(self.cameras) or (CAMERA_PLACEMENTS if self.experiment == "cameras" else ("opposite",))
+        bad = [c for c in cams if c not in CAMERA_PLACEMENTS]
+        if bad:
+            raise ValueError(f"cameras: unknown {bad}; expected some of {CAMERA_PLACEMENTS}")
+        object.__setattr__(self, "cameras", cams)
+        scen = tuple(self.scenarios)
+        bad = [s for s in scen if s not in CLUTTER_SCENARIOS]
+        if bad or not scen:
+            raise ValueError(f"scenarios: unknown {bad}; expected some of {CLUTTER_SCENARIOS}")
+        object.__setattr__(self, "scenarios", scen)
+        for name in ("trials", "workers", "max_grasps"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"{name}: expected a positive integer, got {v!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"seed: expected a non-negative integer, got {self.seed!r}")
+        if not isinstance(self.cell, CellConfig):
+            raise ValueError(f"cell: expected a CellConfig, got {type(self.cell).__name__}")
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able settings."""
+        d = asdict(self)
+        d["cell"] = self.cell.to_dict()
+        return d
+
+
+def trial_seed(master: int, *key: object) -> int:
+    """Deterministic 31-bit seed of a trial key (independent of worker count and order)."""
+    parts = [int(master)] + [zlib.crc32(str(k).encode()) for k in key]
+    return int(np.random.default_rng(parts).integers(0, 2**31 - 1))
+
+
+# ------------------------------------------------------------------------------------------ the methods
+
+_PLANNERS: dict[tuple[str, str | None, bool], Any] = {}
+
+
+def make_planner(spec: MethodSpec, weights_dir: str | None = None, collision: bool = True) -> Any:
+    """The planner of a method (cached per process): an object with ``plan(depth=, K=, segmap=, ...)``.
+
+    Raises:
+        pcfgrasp.inference.WeightsNotFoundError: a network method whose weights are not installed.
+    """
+    key = (spec.name, weights_dir, collision)
+    if key in _PLANNERS:
+        return _PLANNERS[key]
+    if spec.kind == "antipodal":
+        from pcfgrasp.simulation.baselines import AntipodalPlanner
+
+        planner = AntipodalPlanner(score_filter=spec.score_filter)
+    else:
+        from pcfgrasp.inference.planner import GraspPlanner, PlannerConfig
+
+        cfg = PlannerConfig(
+            precision="auto",
+            score_filter=spec.score_filter,
+            reachability=spec.reachability,
+            collision=collision,
+        )
+        if spec.kind == "random":
+            planner = GraspPlanner.random_init("compact", spec.weights, seed=0, config=cfg)
+        else:
+            planner = GraspPlanner.from_pretrained(spec.weights, config=cfg, weights_dir=weights_dir)
+    _PLANNERS[key] = planner
+    return planner
+
+
+def method_available(name: str, weights_dir: str | None = None) -> tuple[bool, str]:
+    """Whether a method can run here, and why not."""
+    spec = METHODS[name]
+    if spec.kind != "network":
+        return True, ""
+    from pcfgrasp.inference.planner import pretrained_paths
+
+    path = pretrained_paths(spec.weights, weights_dir)["grasp"]
+    return (True, "") if path.is_file() else (False, f"weights {spec.weights!r} not installed ({path.name})")
+
+
+def _plan(planner: Any, obs: Any, object_id: int, max_grasps: int) -> tuple[Any, str]:
+    try:
+        res = planner.plan(
+            depth=obs.depth,
+            K=obs.K,
+            segmap=obs.segmentation,
+            segment_id=object_id,
+            T_robot_camera=obs.T_robot_camera,
+            max_grasps=max_grasps,
+        )
+    except ValueError as exc:  # too few points, empty mask, ...
+        return None, str(exc)
+    return res, ""
+
+
+# ------------------------------------------------------------------------------------ single-object trial
+
+
+def trial_object(category: str, seed: int):
+    """The procedural object instance of a trial."""
+    return make_object(category, int(np.random.default_rng([seed, 1]).integers(0, 2**31 - 1)))
+
+
+def run_trial(
+    config: ExperimentConfig, camera: str, category: str, trial: int, methods: Sequence[str] | None = None
+) -> list[dict[str, Any]]:
+    """Run one single-object trial for each method (same scene for all) and return their records.
+
+    Returns:
+        One dict per method: ``method, camera, category, trial, seed, object, outcome`` (``"success"``
+        or a cause of :data:`~pcfgrasp.simulation.cell.FAILURE_CAUSES`), ``detail``, ``lift`` (m),
+        ``score`` (final score of the executed grasp), ``n_grasps``, ``plan_ms``, ``sim_s``.
+    """
+    seed = trial_seed(config.seed, camera, category, trial)
+    obj = trial_object(category, seed)
+    cell_cfg = replace(config.cell, camera=camera)
+    out = []
+    for name in methods or config.methods:
+        spec = METHODS[name]
+        rec: dict[str, Any] = dict(
+            method=name, camera=camera, category=category, trial=trial, seed=seed, object=obj.name
+        )
+        t0 = time.perf_counter()
+        with RobotCell(cell_cfg, seed=seed) as cell:
+            oid = cell.add_object(obj)
+            cell.settle()
+            obs = cell.observe(seed=seed)
+            planner = make_planner(spec, config.weights_dir, config.collision_filter)
+            t1 = time.perf_counter()
+            res, err = _plan(planner, obs, oid, config.max_grasps)
+            rec["plan_ms"] = (time.perf_counter() - t1) * 1e3
+            if res is None or len(res) == 0:
+                rec.update(outcome="no_grasp", detail=err or "no grasp passed the filters", n_grasps=0)
+            else:
+                ex = cell.execute(res.poses_robot[0], float(res.openings[0]), oid)
+                rec.update(
+                    outcome=ex.outcome,
+                    detail=ex.detail,
+                    lift=ex.lift,
+                    n_grasps=len(res),
+                    score=float(res.final_scores[0]),
+                )
+        rec["sim_s"] = time.perf_counter() - t0 - rec["plan_ms"] / 1e3
+        out.append(rec)
+    return out
+
+
+# ----------------------------------------------------------------------------------------------- clutter
+
+#: Categories used to fill clutter scenes (the test categories) and the "shelter" objects put in front.
+SHELTER_CATEGORIES: tuple[str, ...] = ("box", "book")
+
+
+def _clutter_scene(
+    cell: RobotCell, scenario: str, rng: np.random.Generator, categories: Sequence[str]
+) -> None:
+    """Add 6-8 objects: ``close`` packs them in a 0.2 m square; ``shelter`` puts 2 tall objects between
+    the camera and the others so that the targets are partly covered."""
+    n = int(rng.integers(6, 9))
+    cx, cy = cell.config.workspace_centre[:2]
+    cam = cell.T_robot_camera[:3, 3]
+    towards = np.array([cam[0] - cx, cam[1] - cy])
+    towards /= max(np.linalg.norm(towards), 1e-9)
+    side = np.array([-towards[1], towards[0]])
+    placed: list[np.ndarray] = []
+
+    def spot(spread: float, centre: np.ndarray) -> tuple[float, float]:
+        for _ in range(50):
+            p = centre + rng.uniform(-spread, spread, 2)
+            if all(np.linalg.norm(p - q) > 0.07 for q in placed):
+                break
+        placed.append(p)
+        return float(p[0]), float(p[1])
+
+    centre = np.array([cx, cy])
+    k = 0
+    if scenario == "shelter":
+        for j in range(2):
+            obj = make_object(SHELTER_CATEGORIES[j % 2], int(rng.integers(0, 2**31 - 1)))
+            p = centre + 0.12 * towards + (j - 0.5) * 0.1 * side
+            placed.append(p)
+            cell.add_object(obj, xy=(float(p[0]), float(p[1])))
+            k += 1
+    while k < n:
+        obj = make_object(str(rng.choice(list(categories))), int(rng.integers(0, 2**31 - 1)))
+        cell.add_object(obj, xy=spot(0.1 if scenario == "close" else 0.09, centre - 0.02 * towards))
+        k += 1
+    cell.settle(1.0)
+    for oid in list(cell.objects):  # anything that fell off the table is out of the game
+        if not cell.on_table(oid):
+            cell.remove_object(oid)
+
+
+def run_clutter_round(
+    config: ExperimentConfig, scenario: str, round_index: int, method: str, min_pixels: int = 150
+) -> dict[str, Any]:
+    """One clutter-removal round (VGN/GIGA protocol): plan on every visible object, execute the best-scored
+    grasp, remove the object on success; stop after two consecutive failures or when the table is clear.
+
+    Returns:
+        ``method, scenario, round, seed, n_objects, attempts, successes, cleared, outcomes`` (list).
+    """
+    seed = trial_seed(config.seed, "clutter", scenario, round_index)
+    spec = METHODS[method]
+    planner = make_planner(spec, config.weights_dir, config.collision_filter)
+    t0 = time.perf_counter()
+    with RobotCell(replace(config.cell, camera="opposite"), seed=seed) as cell:
+        _clutter_scene(cell, scenario, np.random.default_rng([seed, 7]), config.categories)
+        n_objects = len(cell.objects)
+        outcomes: list[str] = []
+        fails = 0
+        successes = 0
+        while cell.objects and fails < 2 and len(outcomes) < 2 * n_objects:
+            obs = cell.observe(seed=seed + len(outcomes))
+            best = None
+            for oid, px in obs.visible.items():
+                if px < min_pixels:
+                    continue
+                res, _ = _plan(planner, obs, oid, config.max_grasps)
+                if (
+                    res is not None
+                    and len(res)
+                    and (best is None or res.final_scores[0] > best[1].final_scores[0])
+                ):
+                    best = (oid, res)
+            if best is None:
+                outcomes.append("no_grasp")
+                fails += 1
+                continue
+            oid, res = best
+            ex = cell.execute(res.poses_robot[0], float(res.openings[0]), oid)
+            outcomes.append(ex.outcome)
+            if ex.success:
+                successes += 1
+                fails = 0
+                cell.remove_object(oid)
+            else:
+                fails += 1
+            cell.home()
+            cell.settle(0.5)
+            for o in list(cell.objects):
+                if not cell.on_table(o):
+                    cell.remove_object(o)
+    return dict(
+        method=method,
+        scenario=scenario,
+        round=round_index,
+        seed=seed,
+        n_objects=n_objects,
+        attempts=len(outcomes),
+        successes=successes,
+        cleared=successes / max(n_objects, 1),
+        outcomes=outcomes,
+        sim_s=time.perf_counter() - t0,
+    )
+
+
+# ----------------------------------------------------------------------------------------------- runner
+
+
+def _worker_init() -> None:
+    import torch
+
+    torch.set_num_threads(1)
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+
+def _task_key(rec: dict[str, Any]) -> tuple:
+    if "scenario" in rec:
+        return ("clutter", rec["scenario"], rec["round"], rec["method"])
+    return (rec["camera"], rec["category"], rec["trial"], rec["method"])
+
+
+def _run_task(config: ExperimentConfig, task: tuple) -> list[dict[str, Any]]:
+    if task[0] == "clutter":
+        _, scenario, r, method = task
+        return [run_clutter_round(config, scenario, r, method)]
+    camera, category, trial, methods = task
+    return run_trial(config, camera, category, trial, methods)
+
+
+def run_experiment(
+    config: ExperimentConfig, out_dir: str | Path, progress: bool = True, log: Callable[[str], None] = print
+) -> dict[str, Any]:
+    """Run (or resume) an experiment, appending per-trial records to ``out_dir/trials.jsonl``; then write
+    ``summary.json``, ``table.md`` and ``chart.png``. Methods whose weights are missing are skipped and
+    listed in the summary.
+
+    Returns:
+        The summary dict (see :func:`summarise`).
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    unavailable = {}
+    methods = []
+    for m in config.methods:
+        ok, why = method_available(m, config.weights_dir)
+        if ok:
+            methods.append(m)
+        else:
+            unavailable[m] = why
+            log(f"skipping method {m}: {why}")
+    path = out / "trials.jsonl"
+    done: set[tuple] = set()
+    records = _read_records(path)
+    for r in records:
+        done.add(_task_key(r))
+    tasks: list[tuple] = []
+    n_units = 0
+    if config.experiment == "clutter":
+        for s in config.scenarios:
+            for r in range(config.trials):
+                for m in methods:
+                    if ("clutter", s, r, m) not in done:
+                        tasks.append(("clutter", s, r, m))
+                        n_units += 1
+    else:
+        for cam in config.cameras:
+            for cat in config.categories:
+                for t in range(config.trials):
+                    todo = tuple(m for m in methods if (cam, cat, t, m) not in done)
+                    if todo:
+                        tasks.append((cam, cat, t, todo))
+                        n_units += len(todo)
+    t0 = time.perf_counter()
+    from tqdm import tqdm
+
+    bar = tqdm(total=n_units, desc=config.experiment, unit="trial", disable=not progress)
+    wins: Counter = Counter()
+    runs: Counter = Counter()
+
+    def record(recs: list[dict[str, Any]]) -> None:
+        with open(path, "a") as f:
+            for r in recs:
+                f.write(json.dumps(_jsonable(r)) + "\n")
+                runs[r["method"]] += 1
+                if config.experiment == "clutter":
+                    wins[r["method"]] += r["cleared"]
+                else:
+                    wins[r["method"]] += r["outcome"] == "success"
+        records.extend(recs)
+        bar.update(len(recs))
+        bar.set_postfix({m: f"{100 * wins[m] / runs[m]:.0f}%" for m in runs})
+
+    if config.workers == 1 or len(tasks) <= 1:
+        for task in tasks:
+            record(_run_task(config, task))
+    else:
+        with ProcessPoolExecutor(config.workers, initializer=_worker_init) as pool:
+            futs = [pool.submit(_run_task, config, t) for t in tasks]
+            for f in as_completed(futs):
+                record(f.result())
+    bar.close()
+    wall = time.perf_counter() - t0
+    summary = summarise(config, [r for r in records if r["method"] in methods], wall, unavailable)
+    prev = _read_json(out / "summary.json")
+    summary["wall_s_total"] = wall + float(prev.get("wall_s_total", 0.0)) if prev else wall
+    (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=1))
+    (out / "table.md").write_text(markdown_tables(summary))
+    plot_summary(summary, out / "chart.png")
+    return summary
+
+
+def _read_records(path: Path) -> list[dict[str, Any]]:
+    if not path.is_file():
+        return []
+    out = []
+    for line in path.read_text().splitlines():
+        line = line.strip()
+        if line:
+            try:
+                out.append(json.loads(line))
+            except json.JSONDecodeError:  # a line cut by an interruption: that trial is rerun
+                continue
+    return out
+
+
+def _read_json(path: Path) -> dict[str, Any]:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return {}
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.generic):
+        x = x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+# --------------------------------------------------------------------------------------------- summaries
+
+
+def _rate(records: Iterable[dict[str, Any]]) -> tuple[float, int]:
+    rs = list(records)
+    return (sum(r["outcome"] == "success" for r in rs) / len(rs) if rs else float("nan")), len(rs)
+
+
+def summarise(
+    config: ExperimentConfig,
+    records: list[dict[str, Any]],
+    wall_s: float,
+    unavailable: dict[str, str] | None = None,
+) -> dict[str, Any]:
+    """Success rates per method (and category / camera), failure causes, timing; plus the config."""
+    s: dict[str, Any] = dict(
+        experiment=config.experiment,
+        config=config.to_dict(),
+        wall_s=wall_s,
+        unavailable=unavailable or {},
+        n_records=len(records),
+    )
+    methods = [m for m in config.methods if any(r["method"] == m for r in records)]
+    s["methods"] = methods
+    if config.experiment == "clutter":
+        per: dict[str, Any] = {}
+        for m in methods:
+            per[m] = {}
+            for sc in config.scenarios:
+                rs = [r for r in records if r["method"] == m and r["scenario"] == sc]
+                att = sum(r["attempts"] for r in rs)
+                per[m][sc] = dict(
+                    rounds=len(rs),
+                    success_rate=sum(r["successes"] for r in rs) / att if att else float("nan"),
+                    cleared=float(np.mean([r["cleared"] for r in rs])) if rs else float("nan"),
+                    causes=dict(Counter(o for r in rs for o in r["outcomes"])),
+                )
+        s["clutter"] = per
+        return s
+    by: dict[str, Any] = {}
+    for m in methods:
+        rs = [r for r in records if r["method"] == m]
+        entry: dict[str, Any] = {}
+        entry["overall"], entry["n"] = _rate(rs)
+        entry["unseen"], _ = _rate(r for r in rs if r["category"] in UNSEEN_CATEGORIES)
+        entry["seen"], _ = _rate(r for r in rs if r["category"] not in UNSEEN_CATEGORIES)
+        entry["per_category"] = {c: _rate(r for r in rs if r["category"] == c)[0] for c in config.categories}
+        entry["per_camera"] = {}
+        for cam in config.cameras:
+            rc = [r for r in rs if r["camera"] == cam]
+            rate, n = _rate(rc)
+            entry["per_camera"][cam] = dict(
+                success=rate,
+                n=n,
+                unreachable=sum(r["outcome"] == "unreachable" for r in rc),
+                causes=dict(Counter(r["outcome"] for r in rc)),
+            )
+        entry["causes"] = dict(Counter(r["outcome"] for r in rs))
+        entry["plan_ms_median"] = float(np.median([r["plan_ms"] for r in rs])) if rs else float("nan")
+        by[m] = entry
+    s["results"] = by
+    return s
+
+
+def _pct(x: float) -> str:
+    return "n/a" if x is None or not math.isfinite(x) else f"{100 * x:.1f}"
+
+
+def markdown_tables(summary: dict[str, Any]) -> str:
+    """The summary as markdown tables (success rates in percent)."""
+    cfg = summary["config"]
+    lines = [f"# Simulation experiment `{summary['experiment']}`", ""]
+    lines.append(
+        f"Seed {cfg['seed']}, {cfg['trials']} {'rounds' if summary['experiment'] == 'clutter' else 'trials'}"
+        f" per {'scenario' if summary['experiment'] == 'clutter' else 'category'}, "
+        f"wall time {summary.get('wall_s_total', summary['wall_s']):.0f} s "
+        f"with {cfg['workers']} worker(s)."
+    )
+    if summary.get("unavailable"):
+        lines.append("")
+        lines.append("Not run: " + "; ".join(f"`{m}` ({why})" for m, why in summary["unavailable"].items()))
+    lines.append("")
+    methods = summary["methods"]
+    if summary["experiment"] == "clutter":
+        lines.append("| method | scenario | rounds | grasp success % | cleared % | outcomes |")
+        lines.append("|---|---|---|---|---|---|")
+        for m in methods:
+            for sc, e in summary["clutter"][m].items():
+                causes = ", ".join(f"{k} {v}" for k, v in sorted(e["causes"].items()))
+                lines.append(
+                    f"| {m} | {sc} | {e['rounds']} | {_pct(e['success_rate'])} | "
+                    f"{_pct(e['cleared'])} | {causes} |"
+                )
+        return "\n".join(lines) + "\n"
+    res = summary["results"]
+    if summary["experiment"] == "cameras":
+        lines.append("Success % (unreachable / out-of-workspace failures) per camera placement:")
+        lines.append("")
+        lines.append("| camera | " + " | ".join(methods) + " |")
+        lines.append("|---" * (len(methods) + 1) + "|")
+        for cam in cfg["cameras"]:
+            cells = [
+                f"{_pct(res[m]['per_camera'][cam]['success'])} ({res[m]['per_camera'][cam]['unreachable']})"
+                for m in methods
+            ]
+            lines.append(f"| {cam} | " + " | ".join(cells) + " |")
+    else:
+        lines.append("Success % per category (unseen categories marked *):")
+        lines.append("")
+        lines.append("| category | " + " | ".join(methods) + " |")
+        lines.append("|---" * (len(methods) + 1) + "|")
+        for c in cfg["categories"]:
+            mark = "*" if c in UNSEEN_CATEGORIES else ""
+            lines.append(
+                f"| {c}{mark} | " + " | ".join(_pct(res[m]["per_category"][c]) for m in methods) + " |"
+            )
+        lines.append("| **mean unseen** | " + " | ".join(_pct(res[m]["unseen"]) for m in methods) + " |")
+        lines.append("| **mean seen** | " + " | ".join(_pct(res[m]["seen"]) for m in methods) + " |")
+        lines.append("| **mean** | " + " | ".join(_pct(res[m]["overall"]) for m in methods) + " |")
+    lines.append("")
+    lines.append("Outcomes per method (trials):")
+    lines.append("")
+    lines.append(
+        "| method | n | "
+        + " | ".join(("success", "unreachable", "collision", "empty", "slipped", "no_grasp"))
+        + " | plan ms (median) |"
+    )
+    lines.append("|---" * 9 + "|")
+    for m in methods:
+        c = res[m]["causes"]
+        lines.append(
+            f"| {m} | {res[m]['n']} | "
+            + " | ".join(
+                str(c.get(k, 0))
+                for k in ("success", "unreachable", "collision", "empty", "slipped", "no_grasp")
+            )
+            + f" | {res[m]['plan_ms_median']:.0f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def plot_summary(summary: dict[str, Any], path: str | Path) -> Path:
+    """A grouped bar chart of the summary (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    methods = summary["methods"]
+    fig, ax = plt.subplots(figsize=(10, 4.5), dpi=110)
+    if summary["experiment"] == "clutter":
+        groups = list(summary["config"]["scenarios"])
+        vals = {m: [summary["clutter"][m][g]["success_rate"] for g in groups] for m in methods}
+        title = "clutter removal: grasp success rate"
+    elif summary["experiment"] == "cameras":
+        groups = list(summary["config"]["cameras"])
+        vals = {m: [summary["results"][m]["per_camera"][g]["success"] for g in groups] for m in methods}
+        title = "success rate per camera placement"
+    else:
+        groups = [*summary["config"]["categories"], "mean"]
+        vals = {
+            m: [
+                *(summary["results"][m]["per_category"][c] for c in groups[:-1]),
+                summary["results"][m]["overall"],
+            ]
+            for m in methods
+        }
+        title = f"{summary['experiment']}: success rate per category"
+    width = 0.8 / max(len(methods), 1)
+    x = np.arange(len(groups))
+    for i, m in enumerate(methods):
+        v = np.array([np.nan if a is None else 100 * a for a in vals[m]], dtype=float)
+        ax.bar(x + (i - (len(methods) - 1) / 2) * width, np.nan_to_num(v), width, label=m)
+    ax.set_xticks(x)
+    ax.set_xticklabels(groups, rotation=30, ha="right")
+    ax.set_ylabel("success %")
+    ax.set_ylim(0, 100)
+    ax.set_title(title)
+    ax.legend(fontsize=8, ncol=min(len(methods), 4))
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    out = Path(path)
+    fig.savefig(out)
+    plt.close(fig)
+    return out
+
+
+def regroup(records: list[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]:
+    """Records grouped by method (for notebooks)."""
+    out: dict[str, list[dict[str, Any]]] = defaultdict(list)
+    for r in records:
+        out[r["method"]].append(r)
+    return dict(out)

@@ -1,0 +1,108 @@
+"""Tiny versions of the simulation experiments: the harness runs, records, resumes and reports."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from pcfgrasp.cli import main
+from pcfgrasp.simulation.cell import CellConfig
+from pcfgrasp.simulation.experiments import (
+    EXPERIMENTS,
+    METHODS,
+    ExperimentConfig,
+    markdown_tables,
+    run_experiment,
+    run_trial,
+    trial_seed,
+)
+
+FAST = CellConfig(settle_time=0.3, hold_time=0.1, shake_cycles=1, lift_time=0.8)
+
+
+def test_trial_seeds_are_stable_and_distinct():
+    assert trial_seed(0, "opposite", "apple", 0) == trial_seed(0, "opposite", "apple", 0)
+    seeds = {trial_seed(0, cam, cat, t) for cam in ("opposite", "right") for cat in ("apple", "box")
+             for t in range(3)}
+    assert len(seeds) == 12
+
+
+def test_every_method_of_every_experiment_is_known():
+    for methods in EXPERIMENTS.values():
+        assert all(m in METHODS for m in methods)
+
+
+def test_same_scene_for_every_method():
+    cfg = ExperimentConfig(methods=("random_pcf", "antipodal"), categories=("apple",), trials=1, workers=1,
+                           cell=FAST)
+    recs = run_trial(cfg, "opposite", "apple", 0)
+    assert [r["method"] for r in recs] == ["random_pcf", "antipodal"]
+    assert recs[0]["seed"] == recs[1]["seed"] and recs[0]["object"] == recs[1]["object"]
+    for r in recs:
+        assert r["outcome"] in ("success", "unreachable", "collision", "empty", "slipped", "no_grasp")
+        assert r["plan_ms"] > 0
+
+
+def test_table1_tiny_runs_and_resumes(tmp_path):
+    cfg = ExperimentConfig(experiment="table1", methods=("antipodal", "random_pcf", "pcf"),
+                           categories=("apple", "bowl"), trials=1, workers=1, cell=FAST,
+                           weights_dir=str(tmp_path / "no_weights"))
+    s = run_experiment(cfg, tmp_path / "t1", progress=False, log=lambda m: None)
+    assert s["methods"] == ["antipodal", "random_pcf"]
+    assert "pcf" in s["unavailable"]  # no weights in that folder: skipped and reported, not faked
+    lines = (tmp_path / "t1" / "trials.jsonl").read_text().splitlines()
+    assert len(lines) == 4
+    for m in s["methods"]:
+        assert s["results"][m]["n"] == 2
+        assert sum(s["results"][m]["causes"].values()) == 2
+    table = (tmp_path / "t1" / "table.md").read_text()
+    assert "| apple* |" in table and "mean unseen" in table
+    assert (tmp_path / "t1" / "chart.png").stat().st_size > 1000
+    saved = json.loads((tmp_path / "t1" / "summary.json").read_text())
+    assert saved["config"]["seed"] == 0 and saved["config"]["cell"]["camera"] == "opposite"
+    # resume: nothing is rerun
+    s2 = run_experiment(cfg, tmp_path / "t1", progress=False, log=lambda m: None)
+    assert len((tmp_path / "t1" / "trials.jsonl").read_text().splitlines()) == 4
+    assert s2["results"]["antipodal"]["n"] == 2
+
+
+def test_cameras_tiny(tmp_path):
+    cfg = ExperimentConfig(experiment="cameras", methods=("antipodal", "antipodal_scf"), categories=("bowl",),
+                           trials=1, workers=1, cell=FAST)
+    s = run_experiment(cfg, tmp_path, progress=False, log=lambda m: None)
+    assert set(s["results"]["antipodal"]["per_camera"]) == {"opposite", "right", "robot"}
+    assert "| robot |" in (tmp_path / "table.md").read_text()
+
+
+@pytest.mark.slow
+def test_clutter_tiny(tmp_path):
+    cfg = ExperimentConfig(experiment="clutter", methods=("antipodal",), categories=("apple", "bowl", "box"),
+                           trials=1, scenarios=("close",), workers=1, cell=FAST)
+    s = run_experiment(cfg, tmp_path, progress=False, log=lambda m: None)
+    e = s["clutter"]["antipodal"]["close"]
+    rec = json.loads((tmp_path / "trials.jsonl").read_text().splitlines()[0])
+    assert 6 <= rec["n_objects"] <= 8 or rec["n_objects"] < 6  # objects that fell off are removed
+    assert rec["attempts"] == len(rec["outcomes"]) and rec["successes"] <= rec["attempts"]
+    assert 0.0 <= e["cleared"] <= 1.0
+    assert "cleared %" in (tmp_path / "table.md").read_text()
+
+
+def test_markdown_of_a_hand_made_summary():
+    cfg = ExperimentConfig(experiment="table1", methods=("antipodal",), categories=("apple", "box"), trials=2,
+                           workers=1)
+    recs = [dict(method="antipodal", camera="opposite", category=c, trial=t, outcome=o, plan_ms=10.0)
+            for c, t, o in [("apple", 0, "success"), ("apple", 1, "slipped"), ("box", 0, "success"),
+                            ("box", 1, "success")]]
+    from pcfgrasp.simulation.experiments import summarise
+
+    s = summarise(cfg, recs, 1.0)
+    assert s["results"]["antipodal"]["unseen"] == 0.5 and s["results"]["antipodal"]["seen"] == 1.0
+    md = markdown_tables(s)
+    assert "| apple* | 50.0 |" in md and "| box | 100.0 |" in md and "| **mean** | 75.0 |" in md
+
+
+def test_cli_errors_are_one_line(capsys):
+    assert main(["sim", "table1", "--methods", "nope", "--trials", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "methods" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
