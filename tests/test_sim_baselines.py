@@ -1,8 +1,9 @@
-"""The antipodal baseline on observed clouds, checked against analytic geometry.
+"""The geometric baseline (antipodal pairs, GPD closing regions) on observed clouds vs analytic geometry.
 
 References are independent of the code under test: analytic plane / sphere normals, sphere chords (a chord
 inside the friction cone has its midpoint within ``r sin(atan(mu))`` of the centre), box faces identified
-from coordinates, and a depth image ray cast in closed form (a sphere resting on a tilted table plane).
+from coordinates, the full (hidden faces included) surfaces of boxes and table planes that no hand may
+enter, and depth images ray cast in closed form (a sphere and a box resting on a tilted table plane).
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from pcfgrasp.simulation.baselines import (
     estimate_normals,
 )
 
-FAST = AntipodalBaselineConfig(n_points=512, n_pairs=500)
+FAST = AntipodalBaselineConfig(n_points=512, n_pairs=500, mode="antipodal")  # the pair generator alone
 CONE = math.atan(FAST.friction_coef)
 
 
@@ -209,6 +210,148 @@ def test_scene_obstacle_blocks_camera_side_approaches() -> None:
     assert np.sum(free[0][0, :3, 2] * _unit(c)) > 0.95  # without the check the best comes from the camera
 
 
+# ------------------------------------------------------------------------------------------------ regions
+
+REGION = AntipodalBaselineConfig(mode="region")
+
+
+def _slab(origin: np.ndarray, direction: np.ndarray, lo: np.ndarray, hi: np.ndarray):
+    """Entry and exit parameters of the lines ``origin + t direction`` through the box ``[lo, hi]``."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t1, t2 = (lo - origin) / direction, (hi - origin) / direction
+    t_in = np.nanmax(np.minimum(t1, t2), axis=-1)
+    t_out = np.nanmin(np.maximum(t1, t2), axis=-1)
+    return t_in, t_out
+
+
+def _cuboid_surface(centre, half, spacing: float) -> np.ndarray:
+    """A grid of points on every face of an axis-aligned cuboid, the hidden ones included."""
+    centre, half = np.asarray(centre, float), np.broadcast_to(np.asarray(half, float), (3,))
+    out = []
+    for axis in range(3):
+        u, v = (k for k in range(3) if k != axis)
+        gu = np.arange(-half[u], half[u] + 1e-12, spacing)
+        gv = np.arange(-half[v], half[v] + 1e-12, spacing)
+        uu, vv = (g.reshape(-1) for g in np.meshgrid(gu, gv))
+        for sign in (-1.0, 1.0):
+            q = np.zeros((len(uu), 3))
+            q[:, u], q[:, v], q[:, axis] = uu, vv, sign * half[axis]
+            out.append(q + centre)
+    return np.concatenate(out)
+
+
+def _cuboid_view(centre, half, n_per_m2: float = 1.2e6, seed: int = 0) -> np.ndarray:
+    """Uniform random points on the faces of an axis-aligned cuboid that a camera at the origin sees."""
+    rng = np.random.default_rng(seed)
+    centre, half = np.asarray(centre, float), np.asarray(half, float)
+    out = []
+    for axis in range(3):
+        u, v = (k for k in range(3) if k != axis)
+        for sign in (-1.0, 1.0):
+            face = centre.copy()
+            face[axis] += sign * half[axis]
+            if sign * face[axis] >= 0:  # outward normal sign * e_axis does not face the origin
+                continue
+            q = rng.uniform(-1.0, 1.0, size=(int(4 * half[u] * half[v] * n_per_m2), 3)) * half + centre
+            q[:, axis] = face[axis]
+            out.append(q)
+    return np.concatenate(out)
+
+
+def test_single_view_of_a_box_has_region_grasps() -> None:
+    # the view of test_single_view_of_a_box_has_no_antipodal_pair: the closing region needs no second face
+    c, half = np.array([0.08, -0.05, 0.6]), 0.025
+    pts, _, face = _box_cloud(c, half, visible_only=True)
+    assert len(np.unique(face, axis=0)) == 3
+    assert len(antipodal_cloud_grasps(pts, AntipodalBaselineConfig(mode="antipodal"))[0]) == 0
+    poses, widths, scores, contacts, kinds = antipodal_cloud_grasps(pts, REGION, return_kinds=True)
+    both = antipodal_cloud_grasps(pts, AntipodalBaselineConfig(), return_kinds=True)
+    m = len(poses)
+    assert 0 < m <= REGION.max_grasps and len(both[0]) > 0
+    assert set(kinds.tolist()) == {"region"} and set(both[4].tolist()) == {"region"}
+    _check_rotations(poses)
+    assert np.all(np.diff(scores) <= 0) and np.all((scores > 0) & (scores <= REGION.region_weight))
+    # the box is 5 cm wide: every closing region spans it, never more than the hand's opening
+    assert np.all((widths >= 0.045) & (widths <= 0.08))
+    centre, q1, _ = _pads(poses, widths)
+    assert np.allclose(contacts, q1, atol=1e-9)
+    # the pad centre projects into the box along the closing axis (the line between the pads crosses it),
+    # mostly through its middle
+    b = poses[:, :3, 0]
+    t_in, t_out = _slab(centre, b, c - half, c + half)
+    assert np.all(t_out - t_in > 0.005) and np.median(t_out - t_in) > 0.045
+    # the best close across two opposite faces, within the friction cone (and a tolerance for the PCA
+    # normals); a few low-ranked ones pinch an edge
+    axis_cos = np.abs(b).max(axis=1)
+    assert np.all(axis_cos[:20] >= math.cos(CONE + math.radians(3)))
+    assert np.mean(axis_cos >= math.cos(CONE + math.radians(3))) > 0.9
+    # the open hands hold no observed point, and do not reach into the hidden part of the box either
+    openings = np.minimum(widths + 0.005, 0.08)
+    assert np.all(collision_counts(poses, openings, pts, 0.1, 0.002) < REGION.collision_min_points)
+    hidden = _cuboid_surface(c, half - 0.001, 0.001)
+    assert np.all(collision_counts(poses, openings, hidden, 0.0, 0.0) == 0)
+    # the optional occlusion test keeps some; a fixed view direction (no camera origin) works too
+    for cfg, view_dir in ((REGION.replace(region_shadow_tol=0.002), None), (REGION, c)):
+        p2, w2, _, _ = antipodal_cloud_grasps(pts, cfg, view_dir=view_dir)
+        assert len(p2) > 0
+        assert np.all(collision_counts(p2, np.minimum(w2 + 0.005, 0.08), hidden, 0.0, 0.0) == 0)
+
+
+def test_region_grasps_of_a_large_box_view() -> None:
+    # a 20 cm box: wider than the hand's opening in every direction, from every visible face
+    c = np.array([0.15, -0.15, 0.7])
+    pts, _, face = _box_cloud(c, 0.1, visible_only=True)
+    assert len(np.unique(face, axis=0)) == 3
+    for mode in ("antipodal", "region", "both"):
+        assert len(antipodal_cloud_grasps(pts, AntipodalBaselineConfig(mode=mode))[0]) == 0, mode
+
+
+def test_region_grasps_respect_the_table() -> None:
+    # a 3 cm thick box lying on a table plane that faces the camera
+    c, half = np.array([0.06, -0.04, 0.585]), np.array([0.025, 0.025, 0.015])
+    table_z = c[2] + half[2]
+    obj = _cuboid_view(c, half)
+    g = np.arange(-0.15, 0.15 + 1e-9, 0.002)
+    plane = np.column_stack([np.stack(np.meshgrid(g + c[0], g + c[1]), -1).reshape(-1, 2),
+                             np.full(len(g) ** 2, table_z)])
+    t_in, t_out = _slab(np.zeros(3), plane, c - half, c + half)
+    table = plane[~((t_out >= t_in) & (t_in < 1.0))]  # the table points the box does not hide
+    below = plane + np.array([0.0, 0.0, 0.001])  # 1 mm into the table, under the box as well
+    cfg = REGION.replace(max_grasps=100)
+    free, free_widths, _, _ = antipodal_cloud_grasps(obj, cfg)
+    poses, widths, _, _ = antipodal_cloud_grasps(obj, cfg, scene_points=np.concatenate([obj, table]))
+    # without the table deeper hands pass the fingers through it; with it in the scene, none does
+    assert np.any(collision_counts(free, np.minimum(free_widths + 0.005, 0.08), below, 0.0, 0.0) > 0)
+    assert len(poses) > 0
+    assert np.all(collision_counts(poses, np.minimum(widths + 0.005, 0.08), below, 0.0, 0.0) == 0)
+    tips = poses[:, :3, 3] + 0.1122 * poses[:, :3, 2]
+    assert np.all(tips[:, 2] < table_z)
+
+
+def test_region_deterministic_per_seed() -> None:
+    c = np.array([0.08, -0.05, 0.6])
+    pts, _, _ = _box_cloud(c, 0.025, n_face=600, visible_only=True)
+    cfg = AntipodalBaselineConfig(max_grasps=20)
+    first = antipodal_cloud_grasps(pts, cfg, return_kinds=True)
+    again = antipodal_cloud_grasps(pts, cfg, return_kinds=True)
+    for x, y in zip(first, again, strict=True):
+        assert np.array_equal(x, y)
+    other = antipodal_cloud_grasps(pts, cfg.replace(seed=1))
+    assert len(first[0]) > 0 and not np.array_equal(first[3], other[3])
+
+
+def test_antipodal_pairs_outrank_region_hypotheses() -> None:
+    pts = _sphere_view([0.0, 0.01, 0.6], 0.025)
+    cfg = AntipodalBaselineConfig(n_points=512, n_pairs=20, max_grasps=60)
+    _, widths, scores, _, kinds = antipodal_cloud_grasps(pts, cfg, return_kinds=True)
+    pairs = kinds == "antipodal"
+    assert 0 < pairs.sum() <= 20 and (~pairs).sum() > 0
+    assert np.all(np.diff(scores) <= 0)
+    assert np.all(pairs[: pairs.sum()])  # every antipodal pair ranks before every region hypothesis
+    assert scores[~pairs].max() < scores[pairs].min()
+    assert np.all((widths > 0) & (widths <= 0.08))
+
+
 # ------------------------------------------------------------------------------------------------ planner
 
 SPHERE_C, SPHERE_R = np.array([0.02, 0.01, 0.6]), 0.03
@@ -249,7 +392,8 @@ def _robot_camera() -> np.ndarray:
 def test_planner_on_a_rendered_depth_image(rendered) -> None:
     depth, K, mask = rendered
     T = _robot_camera()
-    res = AntipodalPlanner().plan(depth=depth, K=K, mask=mask, T_robot_camera=T, max_grasps=20)
+    planner = AntipodalPlanner(AntipodalBaselineConfig(mode="antipodal"))
+    res = planner.plan(depth=depth, K=K, mask=mask, T_robot_camera=T, max_grasps=20)
     assert isinstance(res, PlanResult)
     m = len(res)
     assert 0 < m <= 20
@@ -275,8 +419,8 @@ def test_planner_on_a_rendered_depth_image(rendered) -> None:
     assert np.all(collision_counts(res.poses, res.openings, scene, 0.1, 0.0) == 0)
 
     # the score filter re-ranks by the robot-side preference
-    filt = AntipodalPlanner(score_filter=True).plan(depth=depth, K=K, mask=mask, T_robot_camera=T,
-                                                    max_grasps=20)
+    filt = AntipodalPlanner(planner.config, score_filter=True).plan(depth=depth, K=K, mask=mask,
+                                                                   T_robot_camera=T, max_grasps=20)
     assert np.allclose(filt.final_scores, score_filter(filt.poses, filt.scores, T))
     assert np.all(np.diff(filt.final_scores) <= 0)
 
@@ -287,9 +431,55 @@ def test_planner_inputs_agree(rendered) -> None:
     by_mask = planner.plan(depth=depth, K=K, mask=mask)
     by_seg = planner.plan(depth=depth, K=K, segmap=np.where(mask, 7, 0))
     assert np.array_equal(by_mask.poses, by_seg.poses)
+    assert by_mask.info["mode"] == "both" and len(by_mask.info["grasp_kinds"]) == len(by_mask)
     assert by_mask.poses_robot is None and by_mask.T_robot_camera is None
     cloud = planner.plan(by_mask.points)  # a given cloud (the object only: no table in its scene)
     assert len(cloud) > 0 and cloud.poses_robot is None
+
+
+def _render_box_on_table(half: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(depth, K, mask, T_camera_box): a box resting on the table plane of :func:`rendered`, ray cast."""
+    fx = fy = 615.0
+    cx, cy = 320.0, 240.0
+    K = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]])
+    u, v = np.meshgrid(np.arange(640), np.arange(480))
+    d = np.stack([(u - cx) / fx, (v - cy) / fy, np.ones(u.shape)], -1)
+    x_b = _unit(np.array([1.0, 0.0, 0.0]) - UP[0] * UP)
+    R = np.stack([x_b, np.cross(UP, x_b), UP], axis=1)  # box axes in the camera frame, z = table up
+    centre = SPHERE_C + (half[2] - SPHERE_R) * UP  # standing on the plane up . p = up . C - r
+    o, db = R.T @ -centre, d @ R  # the camera and the rays in the box frame
+    t_in, t_out = _slab(o, db, -half, half)
+    hit = (t_out >= t_in) & (t_in > 0)
+    z_plane = (UP @ SPHERE_C - SPHERE_R) / (d @ UP)
+    z_box = np.where(hit, t_in, np.inf)
+    mask = hit & (z_box < z_plane)
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, centre
+    return np.where(mask, z_box, z_plane), K, mask, T
+
+
+def test_planner_grasps_a_rendered_box_on_a_table() -> None:
+    # the simulation's failure case: one depth view of a box, only its top and two side faces visible
+    half = np.array([0.025, 0.03, 0.025])
+    depth, K, mask, T_box = _render_box_on_table(half)
+    assert mask.sum() > 1500
+    T = _robot_camera()
+    assert len(AntipodalPlanner(AntipodalBaselineConfig(mode="antipodal")).plan(
+        depth=depth, K=K, mask=mask, max_grasps=10)) == 0
+    res = AntipodalPlanner(score_filter=True).plan(depth=depth, K=K, mask=mask, T_robot_camera=T,
+                                                   max_grasps=10)
+    assert len(res) > 0 and set(res.info["grasp_kinds"]) == {"region"}
+    assert res.info["n_region_grasps"] == len(res) and res.info["n_antipodal_grasps"] == 0
+    _check_rotations(res.poses)
+    assert np.allclose(res.poses_robot, T @ res.poses) and np.all(np.diff(res.final_scores) <= 0)
+    assert np.all((res.widths >= 2 * half[:2].min() - 0.004) & (res.widths <= 0.075 + 1e-9))
+    # no depth pixel in any open hand; neither the hidden part of the box nor the table under it either
+    assert np.all(collision_counts(res.poses, res.openings, depth_to_points(depth, K), 0.1, 0.0) == 0)
+    box = _cuboid_surface(np.zeros(3), half - 0.001, 0.001) @ T_box[:3, :3].T + T_box[:3, 3]
+    g = np.arange(-0.12, 0.12, 0.002)
+    plane = np.column_stack([np.stack(np.meshgrid(g, g), -1).reshape(-1, 2), np.full(len(g) ** 2, -0.001)])
+    plane = (plane - [0.0, 0.0, half[2]]) @ T_box[:3, :3].T + T_box[:3, 3]  # 1 mm under the table top
+    assert np.all(collision_counts(res.poses, res.openings, np.concatenate([box, plane]), 0.0, 0.0) == 0)
 
 
 # ------------------------------------------------------------------------------------------------ errors
@@ -311,11 +501,41 @@ def test_planner_inputs_agree(rendered) -> None:
         ({"collision_margin": -0.1}, "collision_margin"),
         ({"max_grasps": True}, "max_grasps"),
         ({"seed": -1}, "seed"),
+        ({"mode": "gpd"}, "mode"),
+        ({"mode": None}, "mode"),
+        ({"region_samples": 0}, "region_samples"),
+        ({"region_depths": ()}, "region_depths"),
+        ({"region_depths": (0.0, 0.01)}, "region_depths"),
+        ({"region_depths": (0.05,)}, "region_depths"),
+        ({"region_depths": (0.01, 0.01)}, "region_depths"),
+        ({"region_depths": 0.01}, "region_depths"),
+        ({"region_tilts": (90.0,)}, "region_tilts"),
+        ({"region_tilts": ("a",)}, "region_tilts"),
+        ({"region_rotations": 0}, "region_rotations"),
+        ({"min_region_points": 0}, "min_region_points"),
+        ({"region_margin": -0.001}, "region_margin"),
+        ({"region_margin": 0.08}, "region_margin"),
+        ({"region_contact_tol": 0.0}, "region_contact_tol"),
+        ({"region_weight": 0.0}, "region_weight"),
+        ({"region_weight": 1.5}, "region_weight"),
+        ({"region_shadow_tol": -0.001}, "region_shadow_tol"),
+        ({"region_voxel": 0.0}, "region_voxel"),
+        ({"region_max_points": 8}, "region_max_points"),
     ],
 )
 def test_config_validation(changes: dict, name: str) -> None:
     with pytest.raises(ValueError, match=f"^{name}:"):
         AntipodalBaselineConfig(**changes)
+
+
+def test_config_region_fields_are_normalised() -> None:
+    cfg = AntipodalBaselineConfig(mode="region", region_depths=[0.01, np.float32(0.025)],
+                                  region_tilts=[0, 15], region_shadow_tol=0.002)
+    assert cfg.region_depths == (0.01, pytest.approx(0.025)) and isinstance(cfg.region_depths, tuple)
+    assert cfg.region_tilts == (0.0, 15.0) and all(isinstance(t, float) for t in cfg.region_tilts)
+    assert cfg.region_shadow_tol == 0.002 and cfg.replace(region_shadow_tol=None).region_shadow_tol is None
+    assert cfg.replace(mode="both").mode == "both"
+    assert AntipodalBaselineConfig().mode == "both"
 
 
 def test_bad_inputs_name_the_argument(rendered) -> None:
@@ -337,6 +557,8 @@ def test_bad_inputs_name_the_argument(rendered) -> None:
         antipodal_cloud_grasps(pts, scene_points=np.zeros((5, 2)))
     with pytest.raises(ValueError, match=r"^config:"):
         antipodal_cloud_grasps(pts, config={"n_points": 10})
+    with pytest.raises(ValueError, match=r"^return_kinds:"):
+        antipodal_cloud_grasps(pts, return_kinds=1)
     with pytest.raises(ValueError, match=r"^config:"):
         AntipodalPlanner(config="fast")
     with pytest.raises(ValueError, match=r"^preprocess:"):

@@ -56,15 +56,21 @@ def test_table1_tiny_runs_and_resumes(tmp_path):
     for m in s["methods"]:
         assert s["results"][m]["n"] == 2
         assert sum(s["results"][m]["causes"].values()) == 2
-    table = (tmp_path / "t1" / "table.md").read_text()
+    table = (tmp_path / "t1" / "table1_table.md").read_text()
     assert "| apple* |" in table and "mean unseen" in table
-    assert (tmp_path / "t1" / "chart.png").stat().st_size > 1000
-    saved = json.loads((tmp_path / "t1" / "summary.json").read_text())
+    assert (tmp_path / "t1" / "table1_chart.png").stat().st_size > 1000
+    saved = json.loads((tmp_path / "t1" / "table1_summary.json").read_text())
     assert saved["config"]["seed"] == 0 and saved["config"]["cell"]["camera"] == "opposite"
     # resume: nothing is rerun
     s2 = run_experiment(cfg, tmp_path / "t1", progress=False, log=lambda m: None)
     assert len((tmp_path / "t1" / "trials.jsonl").read_text().splitlines()) == 4
-    assert s2["results"]["antipodal"]["n"] == 2
+    assert s2["results"]["antipodal"]["n"] == 2 and s2["n_new_trials"] == 0
+    # another experiment in the same folder reuses the shared trials and only counts its own
+    cfg3 = ExperimentConfig(experiment="table3", methods=("antipodal",), categories=("apple",), trials=1,
+                            workers=1, cell=FAST)
+    s3 = run_experiment(cfg3, tmp_path / "t1", progress=False, log=lambda m: None)
+    assert s3["n_new_trials"] == 0 and s3["results"]["antipodal"]["n"] == 1
+    assert (tmp_path / "t1" / "table3_table.md").is_file()
 
 
 def test_cameras_tiny(tmp_path):
@@ -72,7 +78,7 @@ def test_cameras_tiny(tmp_path):
                            trials=1, workers=1, cell=FAST)
     s = run_experiment(cfg, tmp_path, progress=False, log=lambda m: None)
     assert set(s["results"]["antipodal"]["per_camera"]) == {"opposite", "right", "robot"}
-    assert "| robot |" in (tmp_path / "table.md").read_text()
+    assert "| robot |" in (tmp_path / "cameras_table.md").read_text()
 
 
 @pytest.mark.slow
@@ -85,7 +91,7 @@ def test_clutter_tiny(tmp_path):
     assert 6 <= rec["n_objects"] <= 8 or rec["n_objects"] < 6  # objects that fell off are removed
     assert rec["attempts"] == len(rec["outcomes"]) and rec["successes"] <= rec["attempts"]
     assert 0.0 <= e["cleared"] <= 1.0
-    assert "cleared %" in (tmp_path / "table.md").read_text()
+    assert "cleared %" in (tmp_path / "clutter_table.md").read_text()
 
 
 def test_markdown_of_a_hand_made_summary():

@@ -20,7 +20,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     }
     for name in EXPERIMENTS:
         p = sub.add_parser(name, help=helps[name], description=helps[name])
-        p.add_argument("--out", default=None, help=f"output folder (default runs/sim/{name}); reruns resume")
+        p.add_argument(
+            "--out",
+            default=None,
+            help="output folder (default runs/sim/single, clutter: runs/sim/clutter); reruns resume, "
+            "single-object experiments share trials there",
+        )
         p.add_argument(
             "--trials",
             type=int,
@@ -52,7 +57,7 @@ def _split(s: str | None) -> tuple[str, ...]:
 def _run(args: argparse.Namespace) -> int:
     from pcfgrasp.data.objects import TEST_CATEGORIES
     from pcfgrasp.simulation.cell import CellConfig
-    from pcfgrasp.simulation.experiments import ExperimentConfig, run_experiment
+    from pcfgrasp.simulation.experiments import ExperimentConfig, output_files, run_experiment
 
     config = ExperimentConfig(
         experiment=args.experiment,
@@ -66,10 +71,11 @@ def _run(args: argparse.Namespace) -> int:
         cell=CellConfig(noise=args.noise),
         weights_dir=args.weights_dir,
     )
-    out = Path(args.out or f"runs/sim/{args.experiment}")
+    out = Path(args.out or ("runs/sim/clutter" if args.experiment == "clutter" else "runs/sim/single"))
     summary = run_experiment(config, out)
-    print((out / "table.md").read_text())
-    print(f"wrote {out / 'trials.jsonl'}, {out / 'summary.json'}, {out / 'table.md'}, {out / 'chart.png'}")
+    files = output_files(out, args.experiment)
+    print(files["table"].read_text())
+    print("wrote " + ", ".join(str(p) for p in files.values()))
     return 0 if summary["methods"] else 2
 
 

@@ -1,7 +1,8 @@
 """The paper's robot experiments (METHOD.md section 6) in simulation: trials, tables, charts.
 
-Experiments (each one command of ``pcfgrasp sim``, writing ``trials.jsonl``, ``summary.json``,
-``table.md`` and ``chart.png`` into its output folder):
+Experiments (each one command of ``pcfgrasp sim``, appending to ``trials.jsonl`` and writing
+``<experiment>_summary.json``, ``<experiment>_table.md`` and ``<experiment>_chart.png`` in its output
+folder):
 
 - ``table1``: the ten test categories x N trials, camera opposite the robot; methods ``pcf`` (the full
   method: PCF network + score filter), ``pointnet`` (the Contact-GraspNet-like baseline), ``on_completion``
@@ -16,7 +17,10 @@ Experiments (each one command of ``pcfgrasp sim``, writing ``trials.jsonl``, ``s
 A single-object trial is identified by ``(camera, category, trial)``; its seed (object instance, stable
 pose, position, camera jitter, depth noise) derives from the experiment seed and that key only, so every
 method sees the same scene and an interrupted run resumes by skipping the trials already in
-``trials.jsonl``. Each trial's record is appended as soon as it ends.
+``trials.jsonl``. Each trial's record is appended as soon as it ends. Because a trial's scene depends only
+on its key, single-object experiments may share one output folder: ``table3`` then reuses the ``pcf`` and
+``pointnet`` trials that ``table1`` already ran (same seed), and each summary counts only the records of
+its own cameras, categories, trial range and methods.
 
 Every method uses the planner's collision filter against the observed scene (the table included): the
 training labels know nothing of the table, and a grasp through the table is not a fair test of any
@@ -518,12 +522,25 @@ def run_experiment(
     bar.close()
     wall = time.perf_counter() - t0
     summary = summarise(config, [r for r in records if r["method"] in methods], wall, unavailable)
-    prev = _read_json(out / "summary.json")
+    files = output_files(out, config.experiment)
+    prev = _read_json(files["summary"])
     summary["wall_s_total"] = wall + float(prev.get("wall_s_total", 0.0)) if prev else wall
-    (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=1))
-    (out / "table.md").write_text(markdown_tables(summary))
-    plot_summary(summary, out / "chart.png")
+    summary["n_new_trials"] = n_units
+    files["summary"].write_text(json.dumps(_jsonable(summary), indent=1))
+    files["table"].write_text(markdown_tables(summary))
+    plot_summary(summary, files["chart"])
     return summary
+
+
+def output_files(out_dir: str | Path, experiment: str) -> dict[str, Path]:
+    """``{"trials", "summary", "table", "chart"}`` paths of an experiment in ``out_dir``."""
+    out = Path(out_dir)
+    return {
+        "trials": out / "trials.jsonl",
+        "summary": out / f"{experiment}_summary.json",
+        "table": out / f"{experiment}_table.md",
+        "chart": out / f"{experiment}_chart.png",
+    }
 
 
 def _read_records(path: Path) -> list[dict[str, Any]]:
@@ -574,6 +591,25 @@ def summarise(
     unavailable: dict[str, str] | None = None,
 ) -> dict[str, Any]:
     """Success rates per method (and category / camera), failure causes, timing; plus the config."""
+    if config.experiment == "clutter":
+        records = [
+            r
+            for r in records
+            if "scenario" in r
+            and r["scenario"] in config.scenarios
+            and r["round"] < config.trials
+            and r["method"] in config.methods
+        ]
+    else:
+        records = [
+            r
+            for r in records
+            if "camera" in r
+            and r["camera"] in config.cameras
+            and r["category"] in config.categories
+            and r["trial"] < config.trials
+            and r["method"] in config.methods
+        ]
     s: dict[str, Any] = dict(
         experiment=config.experiment,
         config=config.to_dict(),
