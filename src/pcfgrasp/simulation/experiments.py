@@ -108,8 +108,10 @@ METHODS: dict[str, MethodSpec] = {
             False,
             "grasps predicted on the completion points + score filter",
         ),
-        MethodSpec("antipodal", "antipodal", "", False, False, "antipodal sampling on the observed cloud"),
-        MethodSpec("antipodal_scf", "antipodal", "", True, False, "antipodal sampling + score filter"),
+        MethodSpec(
+            "antipodal", "antipodal", "", False, False, "antipodal + closing-region grasps, observed cloud"
+        ),
+        MethodSpec("antipodal_scf", "antipodal", "", True, False, "geometric baseline + score filter"),
         MethodSpec("random_pcf", "random", "pcf", True, False, "UNTRAINED random PCF network (tests)"),
     )
 }
