@@ -278,7 +278,8 @@ def run_task(task: Task, root: str, config_dict: dict[str, Any], stages: tuple[s
         has_labels = task.source == "acronym" or grasp_path.exists()
         contacts = None
         if has_labels:
-            contacts, res.n_success = _object_contacts(task, grasp_path, obj)
+            contacts, res.n_success, n_in_file = _object_contacts(task, grasp_path, obj)
+            res.n_verified = res.n_verified or n_in_file  # also count files labelled by an earlier run
             res.n_contacts = len(contacts.width)
             if res.n_contacts < config.min_success:
                 raise BadObjectError("nothing_graspable", f"{res.n_contacts} successful grasps with contacts")
@@ -347,8 +348,9 @@ def _label(obj, config: GenerateConfig, seed: int, out_path: Path, mesh_path: Pa
     return {"n_candidates": int(result.n_candidates), "n_verified": len(result.success)}
 
 
-def _object_contacts(task: Task, grasp_path: Path, obj: Callable) -> tuple[ObjectContacts, int]:
-    """The contacts of an object's successful grasps (object frame) and the number of successes.
+def _object_contacts(task: Task, grasp_path: Path, obj: Callable) -> tuple[ObjectContacts, int, int]:
+    """The contacts of an object's successful grasps (object frame), the number of successes and of
+    verified grasps in the file.
 
     ``obj`` returns the task's object; it is only called when the grasp file holds no contacts.
     """
@@ -374,7 +376,7 @@ def _object_contacts(task: Task, grasp_path: Path, obj: Callable) -> tuple[Objec
         gc = finger_contacts(obj().mesh, acr.transforms[ok])
         v = gc.valid & (gc.width > 1e-6)
         pts, approach, baseline, width = gc.points[v], gc.approach[v], gc.baseline[v], gc.width[v]
-    return ObjectContacts(task.name, task.category, pts, approach, baseline, width), int(ok.sum())
+    return ObjectContacts(task.name, task.category, pts, approach, baseline, width), int(ok.sum()), len(ok)
 
 
 def _view_config(config: GenerateConfig):
