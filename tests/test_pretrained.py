@@ -1,0 +1,44 @@
+"""The weights shipped in the package: present, small, loadable with no download, and usable end to end."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pcfgrasp.inference.planner import GraspPlanner, PlannerConfig, weights_dir
+from pcfgrasp.models import read_config
+
+SHIPPED = {"default": "pcf", "compact_pointnet": "pointnet", "compact_on_completion": "on_completion"}
+
+
+@pytest.fixture(autouse=True)
+def _package_weights(monkeypatch):
+    monkeypatch.delenv("PCFGRASP_WEIGHTS_DIR", raising=False)
+
+
+def test_shipped_files_fit_the_budget():
+    root = weights_dir()
+    total = sum(p.stat().st_size for p in root.glob("*.safetensors"))
+    assert total <= 20e6
+    for name, variant in SHIPPED.items():
+        cfg = read_config(root / f"{name}_grasp.safetensors")
+        assert cfg.variant == variant and cfg.size == "compact"
+    assert (root / "MODEL_CARD.md").is_file()
+
+
+@pytest.mark.parametrize("name", list(SHIPPED))
+def test_pretrained_plans_on_a_rendered_view(name):
+    from pcfgrasp.inference.demo import demo_scene
+
+    scene = demo_scene("box", seed=1)
+    planner = GraspPlanner.from_pretrained(name, device="cpu", config=PlannerConfig(collision=False))
+    res = planner.plan(depth=scene.depth, K=scene.K, mask=scene.mask, T_robot_camera=scene.T_robot_camera)
+    assert planner.trained and len(res) > 0
+    assert np.isfinite(res.poses).all() and np.all((res.scores >= 0) & (res.scores <= 1))
+    R = res.poses[:, :3, :3]
+    np.testing.assert_allclose(R @ np.swapaxes(R, 1, 2), np.broadcast_to(np.eye(3), R.shape), atol=1e-4)
+    # the grasp contacts are network points (the view's, or the completion's for on_completion), camera frame
+    pts = res.points if res.completion is None else np.concatenate([res.points, res.completion])
+    d = np.linalg.norm(res.contacts[:, None] - pts[None], axis=2).min(axis=1)
+    assert d.max() < 1e-6
+    assert (res.completion is None) == (SHIPPED[name] == "pointnet")
