@@ -809,7 +809,12 @@ class GraspPlanner:
         Its depth is in metres already (``depth_scale`` 1 is used); ``kwargs`` go to :meth:`plan`.
         """
         if data.kind == "points":
-            return self.plan(data.points, T_robot_camera=T_robot_camera, **kwargs)
+            result = self.plan(data.points, T_robot_camera=T_robot_camera, **kwargs)
+            if getattr(data, "n_source_points", None) is not None:
+                # load_input may have subsampled a huge cloud already: report the file's own count
+                result.info["n_loaded_points"] = result.info["n_input_points"]
+                result.info["n_input_points"] = int(data.n_source_points)
+            return result
         pre = dataclasses.replace(self.config.preprocess, depth_scale=1.0)  # InputData depth is in metres
         planner = self if pre == self.config.preprocess else self.with_config(preprocess=pre)
         return planner.plan(depth=data.depth, K=data.K, mask=data.mask, T_robot_camera=T_robot_camera,
