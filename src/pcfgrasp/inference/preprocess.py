@@ -23,7 +23,7 @@ import numpy as np
 import torch
 from scipy.spatial import cKDTree
 
-from pcfgrasp.camera import Intrinsics, depth_to_points
+from pcfgrasp.camera import Intrinsics, check_K, depth_to_points
 
 #: The fewest valid points :func:`prepare_points` accepts (FPS of 1024 from fewer repeats points cyclically).
 MIN_POINTS: int = 64
@@ -361,3 +361,87 @@ def uncenter_poses(poses: np.ndarray, mean: np.ndarray) -> np.ndarray:
         raise ValueError(f"mean: expected a finite (3,) vector, got shape {mean.shape}")
     poses[..., :3, 3] += mean
     return poses
+
+
+def view_points(
+    points: object = None,
+    *,
+    depth: np.ndarray | None = None,
+    K: np.ndarray | Intrinsics | None = None,
+    mask: np.ndarray | None = None,
+    segmap: np.ndarray | None = None,
+    segment_id: int | None = None,
+    config: PreprocessConfig | None = None,
+    scene: bool = True,
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """The object's camera-frame points from either planner input form, validated.
+
+    Give either ``points`` (N, 3) or ``depth`` (H, W) + ``K`` (3, 3) + (``mask`` (H, W) or ``segmap`` (H, W)
+    [+ ``segment_id``]); see :meth:`pcfgrasp.inference.planner.GraspPlanner.plan`.
+
+    Args:
+        config: depth scale, z-range and outlier settings (default :class:`PreprocessConfig`).
+        scene: also return every valid depth pixel (for collision checks).
+
+    Returns:
+        ``(object_points (N, 3), scene_points (P, 3) or None)`` in the camera frame, metres: the given
+        cloud as it is (numeric, (N, 3); validated further by :func:`prepare_points`), or the
+        back-projected masked pixels (float32); the scene points only for depth input with ``scene``.
+
+    Raises:
+        ValueError: naming the argument: both or neither input form, wrong shapes or dtypes, an unknown
+            or absent ``segment_id``.
+    """
+    config = PreprocessConfig() if config is None else config
+    if points is not None:
+        if any(v is not None for v in (depth, K, mask, segmap, segment_id)):
+            raise ValueError("points: give either points or depth + K + mask/segmap, not both")
+        if isinstance(points, torch.Tensor):
+            points = points.detach().cpu().numpy()
+        arr = np.asarray(points)
+        if arr.dtype.kind not in "fiu":
+            raise ValueError(f"points: expected a numeric (N, 3) array, got dtype {arr.dtype}")
+        if arr.ndim != 2 or arr.shape[1] != 3:
+            raise ValueError(f"points: expected shape (N, 3), got {arr.shape}")
+        return arr, None
+    if depth is None:
+        raise ValueError("points: give an object point cloud (N, 3) or depth (H, W) with K and a mask")
+    if K is None:
+        raise ValueError("K: the camera matrix (3, 3) is required with depth")
+    Km = K if isinstance(K, Intrinsics) else check_K(K, "K")
+    d = np.asarray(depth)
+    if d.ndim != 2 or d.dtype.kind not in "fiub":
+        raise ValueError(f"depth: expected an (H, W) numeric image, got shape {d.shape} dtype {d.dtype}")
+    if mask is not None and segmap is not None:
+        raise ValueError("mask: give either mask or segmap + segment_id, not both")
+    if segmap is not None:
+        seg = np.asarray(segmap)
+        if seg.shape != d.shape:
+            raise ValueError(f"segmap: shape {seg.shape} differs from the depth image shape {d.shape}")
+        if segment_id is None:
+            labels = np.unique(seg[seg != 0])
+            if len(labels) != 1:
+                raise ValueError(
+                    f"segment_id: the segmap has labels {labels.tolist()}; pass the target's id"
+                )
+            segment_id = int(labels[0])
+        if isinstance(segment_id, bool) or int(segment_id) != segment_id:
+            raise ValueError(f"segment_id: expected an integer label, got {segment_id!r}")
+        m = seg == segment_id
+        if not m.any():
+            raise ValueError(f"segment_id: label {segment_id} does not occur in the segmap")
+    elif segment_id is not None:
+        raise ValueError("segment_id: needs a segmap")
+    else:
+        m = None if mask is None else np.asarray(mask)
+        if m is not None:
+            if m.shape != d.shape:
+                raise ValueError(f"mask: shape {m.shape} differs from the depth image shape {d.shape}")
+            if m.dtype.kind not in "biu":
+                raise ValueError(f"mask: expected a boolean or 0/1 mask, got dtype {m.dtype}")
+            m = m.astype(bool)
+    obj = object_points_from_depth(d, Km, m, config)
+    scene_pts = None
+    if scene:
+        scene_pts = depth_to_points(d, Km, None, z_range=config.z_range, depth_scale=config.depth_scale)
+    return obj, scene_pts

@@ -96,7 +96,7 @@ import numpy as np
 import torch
 from scipy.spatial import cKDTree
 
-from pcfgrasp.camera import Intrinsics, check_K, depth_to_points
+from pcfgrasp.camera import Intrinsics
 from pcfgrasp.geometry.grasp import (
     GRIPPER_DEPTH,
     MAX_OPENING,
@@ -111,7 +111,7 @@ from pcfgrasp.inference.preprocess import (
     PreprocessConfig,
     adaptive_outlier_mask,
     check_points,
-    object_points_from_depth,
+    view_points,
 )
 
 __all__ = [
@@ -1217,53 +1217,11 @@ class AntipodalPlanner:
             cloud as it is, or the back-projected masked pixels (float32) and every valid depth pixel in
             ``z_range`` (``None`` for point-cloud input).
         """
-        pre = self.preprocess
         if points is not None:
-            if any(v is not None for v in (depth, K, mask, segmap, segment_id)):
-                raise ValueError("points: give either points or depth + K + mask/segmap, not both")
-            arr = _as_float_array(points, "points")
-            if arr.ndim != 2 or arr.shape[1] != 3:
-                raise ValueError(f"points: expected shape (N, 3), got {arr.shape}")
-            return arr, None
-        if depth is None:
-            raise ValueError("points: give an object point cloud (N, 3) or depth (H, W) with K and a mask")
-        if K is None:
-            raise ValueError("K: the camera matrix (3, 3) is required with depth")
-        Km = K if isinstance(K, Intrinsics) else check_K(K, "K")
-        d = np.asarray(depth)
-        if d.ndim != 2 or d.dtype.kind not in "fiub":
-            raise ValueError(f"depth: expected an (H, W) numeric image, got shape {d.shape} dtype {d.dtype}")
-        if mask is not None and segmap is not None:
-            raise ValueError("mask: give either mask or segmap + segment_id, not both")
-        if segmap is not None:
-            seg = np.asarray(segmap)
-            if seg.shape != d.shape:
-                raise ValueError(f"segmap: shape {seg.shape} differs from the depth image shape {d.shape}")
-            if segment_id is None:
-                labels = np.unique(seg[seg != 0])
-                if len(labels) != 1:
-                    raise ValueError(
-                        f"segment_id: the segmap has labels {labels.tolist()}; pass the target's id"
-                    )
-                segment_id = int(labels[0])
-            if isinstance(segment_id, bool) or int(segment_id) != segment_id:
-                raise ValueError(f"segment_id: expected an integer label, got {segment_id!r}")
-            m = seg == segment_id
-            if not m.any():
-                raise ValueError(f"segment_id: label {segment_id} does not occur in the segmap")
-        elif segment_id is not None:
-            raise ValueError("segment_id: needs a segmap")
-        else:
-            m = None if mask is None else np.asarray(mask)
-            if m is not None:
-                if m.shape != d.shape:
-                    raise ValueError(f"mask: shape {m.shape} differs from the depth image shape {d.shape}")
-                if m.dtype.kind not in "biu":
-                    raise ValueError(f"mask: expected a boolean or 0/1 mask, got dtype {m.dtype}")
-                m = m.astype(bool)
-        obj = object_points_from_depth(d, Km, m, pre)
-        scene = depth_to_points(d, Km, None, z_range=pre.z_range, depth_scale=pre.depth_scale)
-        return obj, scene
+            _as_float_array(points, "points")  # the baseline's own dtype check comes first (float64 later)
+        obj, scene = view_points(points, depth=depth, K=K, mask=mask, segmap=segmap, segment_id=segment_id,
+                                 config=self.preprocess, scene=points is None)
+        return (_as_float_array(obj, "points"), None) if points is not None else (obj, scene)
 
     def _clean(self, obj: np.ndarray) -> np.ndarray:
         """Validate, subsample huge clouds and remove sparse outliers, as :func:`prepare_points` does."""
