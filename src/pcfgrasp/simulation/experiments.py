@@ -161,26 +161,21 @@ class ExperimentConfig:
     def __post_init__(self) -> None:
         if self.experiment not in EXPERIMENTS:
             raise ValueError(f"experiment: expected one of {tuple(EXPERIMENTS)}, got {self.experiment!r}")
-        methods = tuple(self.methods) or EXPERIMENTS[self.experiment]
-        bad = [m for m in methods if m not in METHODS]
-        if bad:
-            raise ValueError(f"methods: unknown {bad}; expected some of {tuple(METHODS)}")
-        object.__setattr__(self, "methods", methods)
-        cats = tuple(self.categories)
-        bad = [c for c in cats if c not in CATEGORIES]
-        if bad or not cats:
-            raise ValueError(f"categories: unknown {bad}; expected some of {CATEGORIES}")
-        object.__setattr__(self, "categories", cats)
-        cams = tuple(self.cameras) or (CAMERA_PLACEMENTS if self.experiment == "cameras" else ("opposite",))
-        bad = [c for c in cams if c not in CAMERA_PLACEMENTS]
-        if bad:
-            raise ValueError(f"cameras: unknown {bad}; expected some of {CAMERA_PLACEMENTS}")
-        object.__setattr__(self, "cameras", cams)
-        scen = tuple(self.scenarios)
-        bad = [s for s in scen if s not in CLUTTER_SCENARIOS]
-        if bad or not scen:
-            raise ValueError(f"scenarios: unknown {bad}; expected some of {CLUTTER_SCENARIOS}")
-        object.__setattr__(self, "scenarios", scen)
+        defaults = {
+            "methods": EXPERIMENTS[self.experiment],
+            "cameras": CAMERA_PLACEMENTS if self.experiment == "cameras" else ("opposite",),
+        }
+        for name, allowed in (
+            ("methods", tuple(METHODS)),
+            ("categories", CATEGORIES),
+            ("cameras", CAMERA_PLACEMENTS),
+            ("scenarios", CLUTTER_SCENARIOS),
+        ):
+            values = tuple(getattr(self, name)) or defaults.get(name, ())
+            bad = [v for v in values if v not in allowed]
+            if bad or not values:
+                raise ValueError(f"{name}: unknown {bad}; expected some of {allowed}")
+            object.__setattr__(self, name, values)
         for name in ("trials", "workers", "max_grasps"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
