@@ -128,3 +128,27 @@ def test_max_minutes_stops_validates_and_resumes(data, completion_run, tmp_path)
     assert res2.step == 3
     with pytest.raises(ValueError, match="max_minutes"):
         cfg.replace(max_minutes=0)
+
+
+def test_init_from_copies_trained_weights_with_a_fresh_optimiser(data, completion_run, tmp_path) -> None:
+    """``init_from`` (run dir or exported grasp-only weights) starts a new run from trained weights."""
+    from pcfgrasp.models import save_model
+    from pcfgrasp.training.trainer import Trainer
+
+    common = dict(completion_checkpoint=str(completion_run), val_max_batches=1)
+    train(tiny_config("grasp", data, tmp_path / "a", max_steps=2, **common))
+    trained = load_file(str(tmp_path / "a" / "last" / "model.safetensors"))
+    exported = tmp_path / "a_grasp.safetensors"
+    save_model(load_model(tmp_path / "a" / "last"), exported, include_completion=False)
+    for source in (tmp_path / "a", exported):
+        trainer = Trainer(tiny_config("grasp", data, tmp_path / f"b{len(str(source))}", init_from=str(source),
+                                      **common))
+        state = trainer.net.state_dict()
+        assert state.keys() == trained.keys()
+        for k, v in trained.items():
+            assert torch.equal(state[k].cpu(), v), k
+        assert trainer.state.step == 0 and not trainer.optimizer.state  # fresh optimiser
+    # A network of another variant cannot start from these weights.
+    with pytest.raises(ValueError, match="init_from"):
+        Trainer(tiny_config("grasp", data, tmp_path / "c", variant="on_completion", init_from=str(exported),
+                            **common))

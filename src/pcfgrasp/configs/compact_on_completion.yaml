@@ -21,7 +21,8 @@ augment:
   jitter_clip: 0.005
   dropout_prob: 0.5
   dropout_max: 0.2        # share of points replaced by duplicates of kept ones
-label_radius: 0.002       # positive-label radius, metres (the paper; Contact-GraspNet 0.005)
+label_radius: 0.005       # positive-label radius, metres (Contact-GraspNet; the paper 0.002: too few positives with our sparser labels)
+label_table_free: true    # only grasps whose open hand and approach stay above the table (not in the paper)
 loss:                     # Contact-GraspNet's weights (kept by the paper)
   score_weight: 1.0
   width_weight: 1.0

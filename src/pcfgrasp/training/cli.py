@@ -34,6 +34,13 @@ def _add_common(p: argparse.ArgumentParser, stage: str) -> None:
         help="run directory (default: the config's `out`, else runs/<name>)",
     )
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    p.add_argument(
+        "--init-from",
+        metavar="WEIGHTS",
+        default=None,
+        help="start from these trained weights (run dir, checkpoint or .safetensors, e.g. the shipped "
+        "default_grasp) with a fresh optimiser and schedule",
+    )
     p.add_argument("--device", default=None, help="auto (default: CUDA if available), cpu, cuda, cuda:N")
     p.add_argument("--epochs", type=int, default=None, help="epochs (the schedule spans them)")
     p.add_argument(
@@ -114,6 +121,7 @@ def _overrides(args: argparse.Namespace) -> dict[str, Any]:
         "val_max_batches": "val_max_batches",
         "bf16": "bf16",
         "completion_checkpoint": "completion_checkpoint",
+        "init_from": "init_from",
     }
     out = {
         field: getattr(args, attr) for attr, field in mapping.items() if getattr(args, attr, None) is not None

@@ -279,6 +279,12 @@ class TrainConfig:
         completion_checkpoint: grasp stage with a completion network: the completion run directory or
             checkpoint directory to load and freeze. When its network config differs from
             ``model.completion`` the checkpoint's config is used.
+        init_from: start the network's weights from this trained network (a run directory, a
+            checkpoint directory or a ``.safetensors`` file, e.g. a shipped ``default_grasp``) instead
+            of a random initialisation; its network config must equal ``model``. The optimiser, the
+            schedule and the data order start fresh (unlike ``--resume``): for fine-tuning, or to
+            continue training the shipped weights on a machine without the original run. The frozen
+            completion network still comes from ``completion_checkpoint``.
         batch_size: views per optimiser step and process.
         val_batch_size: views per validation batch (default ``batch_size``).
         epochs: passes over the training split.
@@ -298,6 +304,12 @@ class TrainConfig:
             consecutive shards, so a worker reads few shards at a time (1: shard by shard).
         augment: the augmentation.
         label_radius: grasp stage: positive-label radius, metres (the paper: 2 mm).
+        label_table_free: grasp stage: train and validate only on the label grasps whose open hand and
+            10 cm approach stay above the scene's table (:func:`pcfgrasp.data.table.table_free_grasps`).
+            The labels are verified on the free-floating object (as ACRONYM's), and on the generated data
+            only about 19 % of them are possible once the object rests on the table; Contact-GraspNet
+            likewise trains only on the grasps that are free of its table-top scenes. The paper's code
+            (single objects, no table) keeps all of them.
         loss: grasp stage: loss weights and options.
         metrics: grasp stage: validation metric settings.
         val_every: validate every this many epochs (always also at the end of the run).
@@ -320,6 +332,7 @@ class TrainConfig:
     data: str | None = None
     out: str | None = None
     completion_checkpoint: str | None = None
+    init_from: str | None = None
     batch_size: int = 8
     val_batch_size: int | None = None
     epochs: int = 100
@@ -336,6 +349,7 @@ class TrainConfig:
     shard_group: int = 4
     augment: AugmentConfig = field(default_factory=AugmentConfig)
     label_radius: float = DEFAULT_LABEL_RADIUS
+    label_table_free: bool = True
     loss: LossConfig = field(default_factory=LossConfig)
     metrics: MetricConfig = field(default_factory=MetricConfig)
     val_every: int = 1
@@ -366,6 +380,7 @@ class TrainConfig:
         _set(self, "completion_checkpoint", _opt_str(self.completion_checkpoint, "completion_checkpoint"))
         if self.stage == "completion" and self.completion_checkpoint is not None:
             raise ValueError("completion_checkpoint: only valid for the grasp stage")
+        _set(self, "init_from", _opt_str(self.init_from, "init_from"))
         _pos_int(self.batch_size, "batch_size")
         _opt_pos_int(self.val_batch_size, "val_batch_size")
         _pos_int(self.epochs, "epochs")
@@ -409,6 +424,7 @@ class TrainConfig:
         _pos_int(self.workers, "workers", allow_zero=True)
         _pos_int(self.shard_group, "shard_group")
         _set(self, "label_radius", _float(self.label_radius, "label_radius", lo=0.0, lo_open=True))
+        _bool(self.label_table_free, "label_table_free")
         _pos_int(self.val_every, "val_every")
         _opt_pos_int(self.val_max_batches, "val_max_batches")
         default_metric, default_mode = DEFAULT_BEST[self.stage]

@@ -31,6 +31,7 @@ import numpy as np
 import torch
 
 from pcfgrasp.data.shards import ObjectContacts, ShardReader, write_shard
+from pcfgrasp.data.table import table_free_grasps
 from pcfgrasp.geometry import make_transform, random_rotation
 from pcfgrasp.training.augment import augment_sample, center_sample
 from pcfgrasp.training.config import AugmentConfig
@@ -73,15 +74,23 @@ class ViewDataset(torch.utils.data.Dataset):
         root: the data directory (with ``train/``, ``val/``, ``test/``) or a folder of shards.
         split: ``"train"``, ``"val"``, ``"test"`` (a sub-folder of ``root``) or None.
         cache_shards: shards kept in memory per process.
+        table_free: keep only the label grasps whose open hand and 10 cm approach stay above the
+            scene's table (:func:`pcfgrasp.data.table.table_free_grasps`); the stored labels are verified
+            on the free-floating object and include grasps through the table.
 
     ``dataset[i]`` is a dict of the view's camera-frame arrays (``points`` (N, 3), ``completion`` (Q, 3),
     ``contact_points`` (K, 2, 3), ``approach`` (K, 3), ``baseline`` (K, 3), ``width`` (K,), float32,
     metres) and ``index`` (int).
     """
 
-    def __init__(self, root: str | Path, split: str | None = None, cache_shards: int = 8) -> None:
+    def __init__(
+        self, root: str | Path, split: str | None = None, cache_shards: int = 8, table_free: bool = False
+    ) -> None:
         if isinstance(cache_shards, bool) or not isinstance(cache_shards, int) or cache_shards < 1:
             raise ValueError(f"cache_shards: expected a positive integer, got {cache_shards!r}")
+        if not isinstance(table_free, bool):
+            raise ValueError(f"table_free: expected True or False, got {table_free!r}")
+        self.table_free = table_free
         self.root = Path(root)
         self.split = split
         self.shards = find_shards(root, split)
@@ -125,6 +134,13 @@ class ViewDataset(torch.utils.data.Dataset):
         s, row = self.locate(index)
         view = self._reader(s).view(row)
         out = {k: view[k] for k in _SAMPLE_KEYS}
+        if self.table_free:
+            keep = table_free_grasps(
+                view["contact_points"], view["approach"], view["baseline"], view["width"],
+                view["T_world_camera"],
+            )
+            for k in ("contact_points", "approach", "baseline", "width"):
+                out[k] = out[k][keep]
         out["index"] = index
         return out
 

@@ -379,8 +379,9 @@ class Trainer:
             _CompletionStage(self.config) if self.config.stage == "completion" else _GraspStage(self.config)
         )
 
-        self.train_set = ViewDataset(self.config.data, "train")
-        self.val_set = ViewDataset(self.config.data, "val")
+        table_free = self.config.stage == "grasp" and self.config.label_table_free
+        self.train_set = ViewDataset(self.config.data, "train", table_free=table_free)
+        self.val_set = ViewDataset(self.config.data, "val", table_free=table_free)
         if set(self.train_set.shards) & set(self.val_set.shards):
             raise ValueError(
                 f"data: {self.config.data} has no separate val/ split (validation would run on "
@@ -464,12 +465,46 @@ class Trainer:
     def _build_network(self, resuming: bool) -> nn.Module:
         model_cfg = self.config.model
         if isinstance(model_cfg, CompletionConfig):
-            return build_model(model_cfg)
-        if resuming or not model_cfg.uses_completion:  # weights come from the training checkpoint
-            return build_model(dataclasses.replace(model_cfg, completion_checkpoint=None))
-        comp = load_model(model_cfg.completion_checkpoint)
-        assert isinstance(comp, CompletionNet)
-        return build_model(dataclasses.replace(model_cfg, completion_checkpoint=None), completion=comp)
+            net = build_model(model_cfg)
+        elif resuming or not model_cfg.uses_completion:  # weights come from the training checkpoint
+            net = build_model(dataclasses.replace(model_cfg, completion_checkpoint=None))
+        else:
+            comp = load_model(model_cfg.completion_checkpoint)
+            assert isinstance(comp, CompletionNet)
+            net = build_model(dataclasses.replace(model_cfg, completion_checkpoint=None), completion=comp)
+        if self.config.init_from is not None and not resuming:
+            self._init_weights(net)
+        return net
+
+    def _init_weights(self, net: nn.Module) -> None:
+        """Copy the trained weights of ``config.init_from`` into ``net`` (the frozen completion stays)."""
+        path = resolve_model_checkpoint(self.config.init_from)
+        source_cfg = read_config(path)
+        mine = self.config.model
+        if isinstance(source_cfg, GraspNetConfig) and isinstance(mine, GraspNetConfig):
+            same = dataclasses.replace(source_cfg, completion_checkpoint=None) == dataclasses.replace(
+                mine, completion_checkpoint=None
+            )
+        else:
+            same = source_cfg == mine
+        if not same:
+            raise ValueError(
+                f"init_from: the network in {path} ({type(source_cfg).__name__}) differs from the run's "
+                f"model config; start from weights of the same network"
+            )
+        keep = getattr(net, "completion", None)
+        comp_path = None
+        if isinstance(mine, GraspNetConfig) and keep is not None:
+            comp_path = mine.completion_checkpoint
+        source = load_model(path, completion_checkpoint=comp_path)
+        state = {
+            k: v for k, v in source.state_dict().items() if keep is None or not k.startswith("completion.")
+        }
+        missing, unexpected = net.load_state_dict(state, strict=False)
+        bad = [k for k in missing if keep is None or not k.startswith("completion.")] + list(unexpected)
+        if bad:
+            raise ValueError(f"init_from: weights in {path} do not fit the network ({bad[:3]} ...)")
+        self._note(f"weights initialised from {path}")
 
     def _note(self, text: str) -> None:
         if self.ctx.is_main:
@@ -492,6 +527,10 @@ class Trainer:
 
     def _loader(self, samples: TrainingSamples, sampler: ShardBatchSampler) -> torch.utils.data.DataLoader:
         workers = self.config.workers
+        # Under torchrun the process already runs gloo / NCCL and OpenMP threads; a worker forked from it
+        # can inherit a lock held by one of them and hang before its first batch (seen, rarely, as an
+        # idle two-rank CPU run). Distributed runs therefore start their workers from a clean fork server.
+        context = "forkserver" if workers and self.ctx.distributed else None
         return torch.utils.data.DataLoader(
             samples,
             batch_sampler=sampler,
@@ -501,6 +540,7 @@ class Trainer:
             generator=torch.Generator(),
             prefetch_factor=2 if workers else None,
             persistent_workers=False,
+            multiprocessing_context=context,
         )
 
     # ------------------------------------------------------------------------------------ steps
