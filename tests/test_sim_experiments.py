@@ -13,6 +13,7 @@ from pcfgrasp.simulation.experiments import (
     METHODS,
     ExperimentConfig,
     markdown_tables,
+    method_fingerprint,
     run_experiment,
     run_trial,
     trial_seed,
@@ -71,6 +72,32 @@ def test_table1_tiny_runs_and_resumes(tmp_path):
     s3 = run_experiment(cfg3, tmp_path / "t1", progress=False, log=lambda m: None)
     assert s3["n_new_trials"] == 0 and s3["results"]["antipodal"]["n"] == 1
     assert (tmp_path / "t1" / "table3_table.md").is_file()
+    # records made by another version of a method (another weights id) are rerun, never mixed in
+    path = tmp_path / "t1" / "trials.jsonl"
+    recs = [json.loads(line) for line in path.read_text().splitlines()]
+    assert {r["weights_id"] for r in recs if r["method"] == "antipodal"} == {"antipodal"}
+    for r in recs:
+        if r["method"] == "antipodal":
+            r["weights_id"] = "older-version"
+    path.write_text("".join(json.dumps(r) + "\n" for r in recs))
+    s4 = run_experiment(cfg, tmp_path / "t1", progress=False, log=lambda m: None)
+    assert s4["n_new_trials"] == 2 and s4["results"]["antipodal"]["n"] == 2
+    assert s4["results"]["random_pcf"]["n"] == 2
+
+
+def test_method_fingerprint_follows_the_weights(tmp_path):
+    (tmp_path / "default_grasp.safetensors").write_bytes(b"grasp v1")
+    (tmp_path / "default_completion.safetensors").write_bytes(b"completion")
+    (tmp_path / "compact_pointnet_grasp.safetensors").write_bytes(b"pointnet")
+    first = method_fingerprint("pcf", str(tmp_path))
+    assert len(first) == 12 and first == method_fingerprint("pcf_noscf", str(tmp_path))
+    assert method_fingerprint("pointnet", str(tmp_path)) != first
+    (tmp_path / "default_grasp.safetensors").write_bytes(b"grasp v2")
+    second = method_fingerprint("pcf", str(tmp_path))
+    assert second != first
+    (tmp_path / "default_completion.safetensors").write_bytes(b"completion v2")  # shared completion counts
+    assert method_fingerprint("pcf", str(tmp_path)) not in (first, second)
+    assert method_fingerprint("antipodal") == "antipodal"
 
 
 def test_cameras_tiny(tmp_path):

@@ -244,6 +244,31 @@ def method_available(name: str, weights_dir: str | None = None) -> tuple[bool, s
     return (True, "") if path.is_file() else (False, f"weights {spec.weights!r} not installed ({path.name})")
 
 
+def method_fingerprint(name: str, weights_dir: str | None = None) -> str:
+    """A short id of what a method runs: for a network method, the SHA-256 (12 hex digits) of its grasp
+    weights file and of the completion weights it shares; ``"<kind>"`` otherwise.
+
+    Every trial record carries it, and a resumed run only reuses the records whose id matches, so trials
+    of earlier weights are rerun rather than mixed into the new results.
+    """
+    spec = METHODS[name]
+    if spec.kind != "network":
+        return f"{spec.kind}:{spec.weights}" if spec.weights else spec.kind
+    import hashlib
+
+    from pcfgrasp.inference.planner import pretrained_paths
+
+    paths = pretrained_paths(spec.weights, weights_dir)
+    comp = paths["completion"]
+    if not comp.is_file():
+        comp = pretrained_paths("default", weights_dir)["completion"]
+    h = hashlib.sha256()
+    for path in (paths["grasp"], comp):
+        if path.is_file():
+            h.update(path.read_bytes())
+    return h.hexdigest()[:12]
+
+
 def _plan(planner: Any, obs: Any, object_id: int, max_grasps: int) -> tuple[Any, str]:
     try:
         res = planner.plan(
@@ -468,7 +493,10 @@ def run_experiment(
             log(f"skipping method {m}: {why}")
     path = out / "trials.jsonl"
     done: set[tuple] = set()
-    records = _read_records(path)
+    ids = {m: method_fingerprint(m, config.weights_dir) for m in methods}
+    records = [
+        r for r in _read_records(path) if r.get("method") in ids and r.get("weights_id") == ids[r["method"]]
+    ]
     for r in records:
         done.add(_task_key(r))
     tasks: list[tuple] = []
@@ -498,6 +526,7 @@ def run_experiment(
     def record(recs: list[dict[str, Any]]) -> None:
         with open(path, "a") as f:
             for r in recs:
+                r["weights_id"] = ids[r["method"]]
                 f.write(json.dumps(_jsonable(r)) + "\n")
                 runs[r["method"]] += 1
                 if config.experiment == "clutter":
@@ -518,10 +547,12 @@ def run_experiment(
                 record(f.result())
     bar.close()
     wall = time.perf_counter() - t0
-    summary = summarise(config, [r for r in records if r["method"] in methods], wall, unavailable)
+    summary = summarise(config, records, wall, unavailable)
+    summary["weights_ids"] = ids
     files = output_files(out, config.experiment)
     prev = _read_json(files["summary"])
-    summary["wall_s_total"] = wall + float(prev.get("wall_s_total", 0.0)) if prev else wall
+    same = prev and all(prev.get("weights_ids", {}).get(m) == i for m, i in ids.items())
+    summary["wall_s_total"] = wall + float(prev.get("wall_s_total", 0.0)) if same else wall
     summary["n_new_trials"] = n_units
     files["summary"].write_text(json.dumps(_jsonable(summary), indent=1))
     files["table"].write_text(markdown_tables(summary))
