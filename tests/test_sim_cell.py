@@ -112,3 +112,16 @@ def test_execute_rejects_bad_input(cell):
         c.execute(_top_down((0.5, 0.0), 0.03), 0.08, oid + 5)
     with pytest.raises(ValueError, match="T_robot_gripper"):
         c.execute(np.zeros((4, 4)), 0.08, oid)
+
+
+def test_open_fully_ignores_a_too_small_planned_opening():
+    """A 1 cm planned opening on a 5 cm box fails; with ``open_fully`` the same grasp succeeds."""
+    outcomes = {}
+    for open_fully in (False, True):
+        with RobotCell(CellConfig(noise="none", open_fully=open_fully), seed=0) as c:
+            oid = c.add_object(_box(), xy=(0.5, 0.0), yaw=0.0)
+            c.settle()
+            outcomes[open_fully] = c.execute(_top_down((0.5, 0.0), 0.03), 0.01, oid).outcome
+    assert outcomes[True] == "success" and outcomes[False] != "success"
+    with pytest.raises(ValueError, match="open_fully"):
+        CellConfig(open_fully=1)

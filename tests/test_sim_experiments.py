@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import pytest
 
@@ -14,6 +15,7 @@ from pcfgrasp.simulation.experiments import (
     ExperimentConfig,
     markdown_tables,
     method_fingerprint,
+    setup_id,
     run_experiment,
     run_trial,
     trial_seed,
@@ -83,6 +85,12 @@ def test_table1_tiny_runs_and_resumes(tmp_path):
     s4 = run_experiment(cfg, tmp_path / "t1", progress=False, log=lambda m: None)
     assert s4["n_new_trials"] == 2 and s4["results"]["antipodal"]["n"] == 2
     assert s4["results"]["random_pcf"]["n"] == 2
+    # so are trials run under other settings (here: another cell), while list changes share the id
+    other = ExperimentConfig(**{**cfg.__dict__, "cell": replace(FAST, open_fully=True)})
+    assert setup_id(other) != setup_id(cfg)
+    assert setup_id(ExperimentConfig(**{**cfg.__dict__, "trials": 7, "workers": 2})) == setup_id(cfg)
+    s5 = run_experiment(other, tmp_path / "t1", progress=False, log=lambda m: None)
+    assert s5["n_new_trials"] == 4 and s5["setup_id"] == setup_id(other)
 
 
 def test_method_fingerprint_follows_the_weights(tmp_path):

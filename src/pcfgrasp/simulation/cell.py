@@ -112,6 +112,9 @@ class CellConfig:
         max_push: a target pushed further than this before closing counts as a collision.
         min_opening: a final opening below this means the fingers closed on nothing.
         arm_position_gain: gain of PyBullet's joint position controllers (tracking of the waypoints).
+        open_fully: approach with the fingers fully open (0.08 m) whatever opening the planner commands,
+            as a robot driver that always opens the hand before a grasp would; False (default): the
+            planner's opening, clipped to [0.01, 0.08].
     """
 
     table_x: tuple[float, float] = (0.15, 1.1)
@@ -147,6 +150,7 @@ class CellConfig:
     max_push: float = 0.02
     min_opening: float = 0.001
     arm_position_gain: float = 0.3
+    open_fully: bool = False
 
     def __post_init__(self) -> None:
         for name in ("table_x", "table_y", "workspace_x", "workspace_y"):
@@ -187,6 +191,8 @@ class CellConfig:
             raise ValueError(
                 f"camera_elevation_deg: expected (0, 90) degrees, got {self.camera_elevation_deg}"
             )
+        if not isinstance(self.open_fully, bool):
+            raise ValueError(f"open_fully: expected True or False, got {self.open_fully!r}")
         if not self.lift_height >= 0.15:
             raise ValueError(f"lift_height: expected at least 0.15 m, got {self.lift_height}")
         for name in ("solver_iterations", "approach_waypoints", "shake_cycles"):
@@ -579,7 +585,8 @@ class RobotCell:
         Args:
             T_robot_gripper: (4, 4) grasp pose (ACRONYM gripper frame) in the robot base frame.
             opening: commanded pre-grasp finger opening, metres (clipped to [0.01, 0.08]; the fingers
-                start fully open unless the grasp's opening is smaller, as the planner commands it).
+                start fully open unless the grasp's opening is smaller, as the planner commands it;
+                ``config.open_fully`` ignores it).
             target: the object id to be grasped.
 
         Returns:
@@ -589,7 +596,7 @@ class RobotCell:
         if target not in self.objects:
             raise ValueError(f"target: no object with id {target} (have {sorted(self.objects)})")
         cfg = self.config
-        open_w = float(np.clip(opening, 0.01, 0.08))
+        open_w = 0.08 if cfg.open_fully else float(np.clip(opening, 0.01, 0.08))
         pre = pregrasp_poses(T[None], cfg.pregrasp_offset)[0]
         s_pre = self.ik.solve(pre)
         s_grasp = self.ik.solve(T, seed=s_pre.joints)

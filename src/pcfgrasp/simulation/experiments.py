@@ -269,6 +269,21 @@ def method_fingerprint(name: str, weights_dir: str | None = None) -> str:
     return h.hexdigest()[:12]
 
 
+def setup_id(config: ExperimentConfig) -> str:
+    """A short id (12 hex digits) of the settings that change a trial's outcome besides its key and the
+    method's weights: the seed, the collision filter, ``max_grasps`` and the cell (except the camera
+    placement, which is part of the key). Experiments that differ only in their lists (methods,
+    categories, trials, cameras, scenarios) or worker count share it, and so share trials."""
+    import hashlib
+
+    d = config.to_dict()
+    cell = dict(d["cell"])
+    cell.pop("camera", None)
+    keep = {"seed": d["seed"], "collision_filter": d["collision_filter"], "max_grasps": d["max_grasps"],
+            "cell": cell}
+    return hashlib.sha256(json.dumps(_jsonable(keep), sort_keys=True).encode()).hexdigest()[:12]
+
+
 def _plan(planner: Any, obs: Any, object_id: int, max_grasps: int) -> tuple[Any, str]:
     try:
         res = planner.plan(
@@ -494,8 +509,10 @@ def run_experiment(
     path = out / "trials.jsonl"
     done: set[tuple] = set()
     ids = {m: method_fingerprint(m, config.weights_dir) for m in methods}
+    sid = setup_id(config)
     records = [
-        r for r in _read_records(path) if r.get("method") in ids and r.get("weights_id") == ids[r["method"]]
+        r for r in _read_records(path)
+        if r.get("method") in ids and r.get("weights_id") == ids[r["method"]] and r.get("setup_id") == sid
     ]
     for r in records:
         done.add(_task_key(r))
@@ -527,6 +544,7 @@ def run_experiment(
         with open(path, "a") as f:
             for r in recs:
                 r["weights_id"] = ids[r["method"]]
+                r["setup_id"] = sid
                 f.write(json.dumps(_jsonable(r)) + "\n")
                 runs[r["method"]] += 1
                 if config.experiment == "clutter":
@@ -549,9 +567,12 @@ def run_experiment(
     wall = time.perf_counter() - t0
     summary = summarise(config, records, wall, unavailable)
     summary["weights_ids"] = ids
+    summary["setup_id"] = sid
     files = output_files(out, config.experiment)
     prev = _read_json(files["summary"])
-    same = prev and all(prev.get("weights_ids", {}).get(m) == i for m, i in ids.items())
+    same = prev and prev.get("setup_id") == sid and all(
+        prev.get("weights_ids", {}).get(m) == i for m, i in ids.items()
+    )
     summary["wall_s_total"] = wall + float(prev.get("wall_s_total", 0.0)) if same else wall
     summary["n_new_trials"] = n_units
     files["summary"].write_text(json.dumps(_jsonable(summary), indent=1))
