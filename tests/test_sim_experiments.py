@@ -15,9 +15,9 @@ from pcfgrasp.simulation.experiments import (
     ExperimentConfig,
     markdown_tables,
     method_fingerprint,
-    setup_id,
     run_experiment,
     run_trial,
+    setup_id,
     trial_seed,
 )
 
