@@ -29,6 +29,7 @@ method. Disable with ``collision_filter=False``.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
@@ -254,8 +255,6 @@ def method_fingerprint(name: str, weights_dir: str | None = None) -> str:
     spec = METHODS[name]
     if spec.kind != "network":
         return f"{spec.kind}:{spec.weights}" if spec.weights else spec.kind
-    import hashlib
-
     from pcfgrasp.inference.planner import pretrained_paths
 
     paths = pretrained_paths(spec.weights, weights_dir)
@@ -274,8 +273,6 @@ def setup_id(config: ExperimentConfig) -> str:
     method's weights: the seed, the collision filter, ``max_grasps`` and the cell (except the camera
     placement, which is part of the key). Experiments that differ only in their lists (methods,
     categories, trials, cameras, scenarios) or worker count share it, and so share trials."""
-    import hashlib
-
     d = config.to_dict()
     cell = dict(d["cell"])
     cell.pop("camera", None)

@@ -91,6 +91,7 @@ class ViewDataset(torch.utils.data.Dataset):
         if not isinstance(table_free, bool):
             raise ValueError(f"table_free: expected True or False, got {table_free!r}")
         self.table_free = table_free
+        self._masks: dict[tuple[int, int, bytes], np.ndarray] = {}
         self.root = Path(root)
         self.split = split
         self.shards = find_shards(root, split)
@@ -132,21 +133,35 @@ class ViewDataset(torch.utils.data.Dataset):
     def __getitem__(self, index: int) -> dict:
         index = int(index)
         s, row = self.locate(index)
-        view = self._reader(s).view(row)
+        reader = self._reader(s)
+        view = reader.view(row)
         out = {k: view[k] for k in _SAMPLE_KEYS}
         if self.table_free:
-            keep = table_free_grasps(
-                view["contact_points"], view["approach"], view["baseline"], view["width"],
-                view["T_world_camera"],
-            )
+            keep = self._table_mask(s, reader, row)
             for k in ("contact_points", "approach", "baseline", "width"):
                 out[k] = out[k][keep]
         out["index"] = index
         return out
 
-    def __getstate__(self) -> dict:  # worker processes start with an empty cache
+    def _table_mask(self, s: int, reader: ShardReader, row: int) -> np.ndarray:
+        """(K,) table-free mask of the grasps of view ``row`` of shard ``s``, computed once per scene.
+
+        The mask depends only on the object's contacts and its pose on the table, which every view of a
+        scene shares, so it is computed in the object frame and cached by (shard, object, pose).
+        """
+        o = int(reader.views["object"][row])
+        T_wo = np.asarray(reader.views["T_world_object"][row], dtype=np.float64)
+        key = (s, o, T_wo.tobytes())
+        mask = self._masks.get(key)
+        if mask is None:
+            c = reader.object_contacts(o)
+            mask = self._masks[key] = table_free_grasps(c.points, c.approach, c.baseline, c.width, T_wo)
+        return mask
+
+    def __getstate__(self) -> dict:  # worker processes start with empty caches
         state = dict(self.__dict__)
         state["_cache"] = OrderedDict()
+        state["_masks"] = {}
         return state
 
 

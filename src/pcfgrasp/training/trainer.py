@@ -50,10 +50,11 @@ from typing import Any
 import numpy as np
 import torch
 import torch.distributed as dist
+from safetensors.torch import load_file
 from torch import nn
 
 from pcfgrasp._runtime import tune_allocator
-from pcfgrasp.models.build import build_model, load_model, read_config
+from pcfgrasp.models.build import build_model, checkpoint_paths, load_model, read_config
 from pcfgrasp.models.completion import CompletionNet
 from pcfgrasp.models.config import CompletionConfig, GraspNetConfig
 from pcfgrasp.models.fast import autocast_context, bf16_supported
@@ -477,31 +478,35 @@ class Trainer:
         return net
 
     def _init_weights(self, net: nn.Module) -> None:
-        """Copy the trained weights of ``config.init_from`` into ``net`` (the frozen completion stays)."""
+        """Copy the trained weights of ``config.init_from`` into ``net`` (the frozen completion stays).
+
+        The file is read directly: no second network is built and the completion is not loaded again.
+        """
         path = resolve_model_checkpoint(self.config.init_from)
-        source_cfg = read_config(path)
-        mine = self.config.model
-        if isinstance(source_cfg, GraspNetConfig) and isinstance(mine, GraspNetConfig):
-            same = dataclasses.replace(source_cfg, completion_checkpoint=None) == dataclasses.replace(
-                mine, completion_checkpoint=None
-            )
-        else:
-            same = source_cfg == mine
-        if not same:
+
+        def plain(cfg: GraspNetConfig | CompletionConfig) -> GraspNetConfig | CompletionConfig:
+            if isinstance(cfg, GraspNetConfig):
+                return dataclasses.replace(cfg, completion_checkpoint=None)
+            return cfg
+
+        if plain(read_config(path)) != plain(self.config.model):
             raise ValueError(
-                f"init_from: the network in {path} ({type(source_cfg).__name__}) differs from the run's "
-                f"model config; start from weights of the same network"
+                f"init_from: the network in {path} differs from the run's model config; start from "
+                f"weights of the same network"
             )
-        keep = getattr(net, "completion", None)
-        comp_path = None
-        if isinstance(mine, GraspNetConfig) and keep is not None:
-            comp_path = mine.completion_checkpoint
-        source = load_model(path, completion_checkpoint=comp_path)
+        frozen = getattr(net, "completion", None) is not None
+
+        def trained(key: str) -> bool:
+            return not (frozen and key.startswith("completion."))
+
+        weights, _ = checkpoint_paths(path)
         state = {
-            k: v for k, v in source.state_dict().items() if keep is None or not k.startswith("completion.")
+            k: (v.float() if v.is_floating_point() else v)
+            for k, v in load_file(str(weights), device="cpu").items()
+            if trained(k)
         }
         missing, unexpected = net.load_state_dict(state, strict=False)
-        bad = [k for k in missing if keep is None or not k.startswith("completion.")] + list(unexpected)
+        bad = [k for k in missing if trained(k)] + list(unexpected)
         if bad:
             raise ValueError(f"init_from: weights in {path} do not fit the network ({bad[:3]} ...)")
         self._note(f"weights initialised from {path}")
