@@ -224,3 +224,20 @@ def test_uncenter_poses_inverts_centring():
     np.testing.assert_array_equal(back[:, :3, :3], poses[:, :3, :3])
     with pytest.raises(ValueError, match="mean"):
         uncenter_poses(poses, np.zeros(2))
+
+
+@pytest.mark.parametrize("n", [500, 5000])  # the close-pairs path and the ball-query path
+def test_radius_neighbor_counts_match_brute_force(n: int) -> None:
+    from pcfgrasp.inference.preprocess import _PAIR_COUNT_MAX_POINTS, radius_neighbor_counts
+
+    assert (n <= _PAIR_COUNT_MAX_POINTS) == (n == 500)
+    rng = np.random.default_rng(n)
+    pts = rng.uniform(-0.05, 0.05, size=(n, 3))
+    pts[1] = pts[0]  # a duplicate counts as a neighbour (distance 0)
+    r = 0.012
+    d = np.linalg.norm(pts[:, None] - pts[None], axis=-1)
+    ref = (d <= r).sum(1) - 1
+    got = radius_neighbor_counts(pts, r)
+    assert got.dtype == np.int64 and got.shape == (n,)
+    np.testing.assert_array_equal(got, ref)
+    assert got[0] >= 1

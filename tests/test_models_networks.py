@@ -6,6 +6,7 @@ import copy
 
 import pytest
 import torch
+import torch.nn.functional as F
 
 from pcfgrasp.geometry import WIDTH_BIN_VALUES, grasp_poses
 from pcfgrasp.models import (
@@ -298,3 +299,67 @@ def test_bf16_autocast_is_close_to_fp32(variant: str, compact_nets) -> None:
     assert (low.baseline - ref.baseline).abs().max() < 0.1
     assert (low.approach - ref.approach).abs().max() < 0.1
     assert (low.width_bin == ref.width_bin).float().mean() > 0.95
+
+
+# ------------------------------------------------------------------------------ fused inference layers
+
+
+@pytest.mark.parametrize("relu", [True, False])
+def test_fused_linear_equals_linear_and_relu(relu: bool) -> None:
+    g = torch.Generator().manual_seed(0)
+    x = torch.randn(2, 300, 17, 48, generator=g)
+    w = torch.randn(40, 48, generator=g) / 7
+    b = torch.randn(40, generator=g)
+    ref = F.linear(x, w, b)
+    ref = F.relu(ref) if relu else ref
+    out = pointnet2.fused_linear(x, w, b, relu)
+    assert out.shape == (2, 300, 17, 40) and out.dtype == torch.float32
+    torch.testing.assert_close(out, ref, rtol=1e-5, atol=1e-5)
+    if relu:
+        assert (out >= 0).all() and (out == 0).any()
+    if bf16_supported("cpu"):
+        xb, wb, bb = x.bfloat16(), w.bfloat16(), b.bfloat16()
+        refb = F.linear(xb, wb, bb)
+        refb = F.relu(refb) if relu else refb
+        outb = pointnet2.fused_linear(xb, wb, bb, relu)
+        assert outb.dtype == torch.bfloat16
+        torch.testing.assert_close(outb.float(), refb.float(), rtol=2e-2, atol=2e-2)
+
+
+def test_point_conv_fused_path_matches_and_only_applies_at_inference() -> None:
+    torch.manual_seed(0)
+    layer = PointConv(24, 32).eval()
+    _randomise_bn(layer, 1)
+    multi = PointConv((3, 24), 32, bn=False)
+    assert not multi.enable_fused()  # several parts: never fused
+    assert not layer.enable_fused()  # BatchNorm not folded yet
+    x = torch.randn(5, 64, 24)
+    with torch.no_grad():
+        ref = layer(x)
+        layer.fold_bn()
+        assert layer.enable_fused()
+        out = layer(x)
+    torch.testing.assert_close(out, ref, rtol=1e-5, atol=1e-5)
+    if bf16_supported("cpu"):
+        with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
+            fused_b = layer(x)
+            layer._fused = False
+            plain_b = layer(x)
+            layer._fused = True
+        assert fused_b.dtype == plain_b.dtype == torch.bfloat16
+        torch.testing.assert_close(fused_b.float(), plain_b.float(), rtol=2e-2, atol=2e-2)
+    # with autograd the plain path runs (the fused kernel has no backward)
+    layer.requires_grad_(True)
+    y = layer(x.requires_grad_(True))
+    assert y.requires_grad
+    y.sum().backward()
+    assert x.grad is not None and layer.parts[0].weight.grad is not None
+
+
+def test_prepared_network_uses_fused_layers(compact_nets) -> None:
+    fast = prepare_for_inference(compact_nets["pcf"])
+    convs = [m for m in fast.modules() if isinstance(m, PointConv)]
+    fused = [m for m in convs if m._fused]
+    assert pointnet2.fused_linear_available() == bool(pointnet2._FUSED_OP)
+    assert fused and all(len(m.parts) == 1 for m in fused)
+    assert not any(m._fused for m in compact_nets["pcf"].modules() if isinstance(m, PointConv))

@@ -29,7 +29,7 @@ from collections.abc import Callable
 
 import torch
 from torch import nn
-from torch.utils.flop_counter import FlopCounterMode
+from torch.utils.flop_counter import FlopCounterMode, register_flop_formula
 
 from pcfgrasp._runtime import tune_allocator
 from pcfgrasp.bench import Column, format_count, format_table, format_values, median_ms
@@ -42,7 +42,17 @@ from pcfgrasp.models import (
     build_model,
     prepare_for_inference,
 )
-from pcfgrasp.models.pointnet2 import set_pregroup
+from pcfgrasp.models.pointnet2 import _FUSED_OP, set_pregroup
+
+if _FUSED_OP is not None:
+
+    @register_flop_formula(_FUSED_OP)
+    def _fused_linear_flop(
+        x_shape: tuple[int, ...], w_shape: tuple[int, ...], *args: object, **kwargs: object
+    ) -> int:
+        """FLOPs of the fused inference layer (``PointConv.enable_fused``): ``2 * rows * in * out``."""
+        return 2 * math.prod(x_shape[:-1]) * x_shape[-1] * w_shape[0]
+
 
 STAGES: tuple[str, ...] = ("completion", "first_layer", "backbone", "heads")
 _STAGE_OF_MODULE: dict[str, str] = {

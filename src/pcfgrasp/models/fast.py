@@ -1,10 +1,12 @@
-"""Inference speed-ups: BatchNorm folding, first layer before grouping, bf16 autocast.
+"""Inference speed-ups: BatchNorm folding, first layer before grouping, fused layers, bf16 autocast.
 
 - :func:`prepare_for_inference` returns an eval-mode copy of a network with every BatchNorm folded into
   the preceding linear layer (:meth:`~pcfgrasp.models.pointnet2.PointConv.fold_bn`) and the
   first-layer-before-grouping path on (``W(p_j - p_i) = W p_j - W p_i``,
   :class:`~pcfgrasp.models.pointnet2.GroupedMLP`). It computes the same function as the plain network
-  in eval mode (tests check 1e-5). The copy cannot be trained or saved (save the original).
+  in eval mode (tests check 1e-5). Its point-wise layers run as fused oneDNN products with bias and ReLU
+  (:meth:`~pcfgrasp.models.pointnet2.PointConv.enable_fused`) on the CPU. The copy cannot be trained
+  or saved (save the original).
 - :func:`autocast_context` / :func:`bf16_supported`: bf16 autocast on CPUs with native bf16 (AVX-512
   BF16 / AMX) or on CUDA; the point geometry (FPS, ball query, 3-NN weights) always stays in fp32.
   ``pcfgrasp bench models`` reports its accuracy against fp32.
@@ -23,7 +25,7 @@ import functools
 import torch
 from torch import nn
 
-from pcfgrasp.models.pointnet2 import fold_batchnorm, set_pregroup
+from pcfgrasp.models.pointnet2 import PointConv, fold_batchnorm, set_pregroup
 
 __all__ = ["autocast_context", "bf16_supported", "is_prepared", "prepare_for_inference"]
 
@@ -94,5 +96,8 @@ def prepare_for_inference(model: nn.Module, inplace: bool = False) -> nn.Module:
     fold_batchnorm(out)
     set_pregroup(out, True)
     out.requires_grad_(False)
+    for layer in out.modules():
+        if isinstance(layer, PointConv):
+            layer.enable_fused()
     setattr(out, _PREPARED_ATTR, True)
     return out

@@ -20,6 +20,11 @@ reused instead of freshly mapped for every layer (about 1.5x faster at paper siz
 With autograd on, max-pooling uses ``max`` (a cheap scatter backward) and ReLU / subtraction are out of
 place (an in-place op on a view makes autograd copy whole tensors); together about 30% of a training step.
 
+A third, :meth:`PointConv.enable_fused` (called by :func:`~pcfgrasp.models.fast.prepare_for_inference`),
+runs a folded single-part layer on the CPU as one oneDNN matrix product with the bias and ReLU fused into it
+(:func:`fused_linear`), instead of a bias broadcast, a GEMM and a ReLU pass over the output; measured 2.5x
+faster for a bf16 ``(32768, 64) x (64, 64)`` layer and 1.4x in fp32 on the 2-core development CPU.
+
 Layers whose input is a concatenation (``[relative xyz, features]``, PCN's ``[local, tiled global]``)
 keep one weight block per part (:class:`PointConv` with several ``in_channels``); this is the same
 function as one linear layer over the concatenation and lets the parts be applied where it is cheapest.
@@ -53,6 +58,8 @@ __all__ = [
     "SetAbstractionMSG",
     "SharedMLP",
     "fold_batchnorm",
+    "fused_linear",
+    "fused_linear_available",
     "geometry_precision",
     "group_features",
     "max_pool",
@@ -62,6 +69,49 @@ __all__ = [
 
 def _tracks_grad(x: torch.Tensor) -> bool:
     return torch.is_grad_enabled() and x.requires_grad
+
+
+def _mkldnn_linear_pointwise():  # the oneDNN linear with a fused epilogue that inductor uses on the CPU
+    ops = getattr(torch.ops, "mkldnn", None)
+    try:
+        return ops._linear_pointwise if ops is not None and torch.backends.mkldnn.is_available() else None
+    except (AttributeError, RuntimeError):
+        return None
+
+
+_FUSED_OP = _mkldnn_linear_pointwise()
+
+
+def fused_linear_available() -> bool:
+    """Whether :func:`fused_linear` can use the fused oneDNN kernel in this torch build."""
+    return _FUSED_OP is not None
+
+
+def fused_linear(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, relu: bool) -> torch.Tensor:
+    """``relu(x W^T + b)`` (or without the ReLU) as one fused oneDNN product on the CPU, no autograd.
+
+    Same function as ``F.linear`` (+ ``F.relu``); used by :class:`PointConv` at inference. Falls back to
+    the plain ops when the kernel is missing from the torch build or rejects the input.
+
+    Args:
+        x: ``(..., C_in)`` CPU float32 or bfloat16 input.
+        weight: ``(C_out, C_in)`` weights, same dtype as ``x``.
+        bias: ``(C_out,)`` bias, same dtype as ``x``.
+        relu: apply a ReLU to the output.
+
+    Returns:
+        ``(..., C_out)`` in the dtype of ``x``.
+    """
+    global _FUSED_OP
+    if _FUSED_OP is not None and x.device.type == "cpu":
+        try:
+            x2 = x.reshape(-1, x.shape[-1])
+            out = _FUSED_OP(x2, weight, bias, "relu" if relu else "none", [], "")
+            return out.reshape(*x.shape[:-1], weight.shape[0])
+        except RuntimeError:  # pragma: no cover - a torch build whose kernel rejects the input
+            _FUSED_OP = None
+    out = F.linear(x, weight, bias)
+    return F.relu(out, inplace=True) if relu else out
 
 
 def max_pool(x: torch.Tensor, dim: int) -> torch.Tensor:
@@ -139,6 +189,8 @@ class PointConv(nn.Module):
         self.parts = nn.ModuleList(nn.Linear(c, out_channels, bias=False) for c in self.in_sizes)
         self.bn: ChannelBatchNorm | None = ChannelBatchNorm(out_channels) if bn else None
         self.bias: nn.Parameter | None = None if bn else nn.Parameter(torch.zeros(out_channels))
+        self._fused = False
+        self._bf16: tuple[torch.Tensor, torch.Tensor] | None = None
         self.reset_parameters()
 
     def reset_parameters(self) -> None:
@@ -190,7 +242,37 @@ class PointConv(nn.Module):
 
     def forward(self, *xs: torch.Tensor) -> torch.Tensor:
         """Apply the layer to its input parts (one tensor per part, broadcastable)."""
+        if self._fused and len(xs) == 1 and not torch.is_grad_enabled():
+            fast = self._fused_forward(xs[0])
+            if fast is not None:
+                return fast
         return self.post(self.response(*xs))
+
+    def enable_fused(self) -> bool:
+        """Run this layer with :func:`fused_linear` from now on (inference only; the weights must stay fixed).
+
+        Only a single-part layer whose BatchNorm is folded (or absent) qualifies, and only CPU inputs
+        without autograd take the fused path (under bf16 autocast with bf16 copies of the weights, made
+        once). Returns whether the layer qualifies.
+        """
+        self._fused = len(self.parts) == 1 and self.bn is None and self.bias is not None
+        self._bf16 = None
+        return self._fused
+
+    def _fused_forward(self, x: torch.Tensor) -> torch.Tensor | None:
+        if x.device.type != "cpu" or self.bias is None or self.bn is not None:
+            return None
+        w, b = self.parts[0].weight, self.bias
+        if torch.is_autocast_enabled("cpu") and torch.get_autocast_dtype("cpu") == torch.bfloat16:
+            if w.device.type != "cpu":
+                return None
+            if self._bf16 is None:
+                self._bf16 = (w.detach().to(torch.bfloat16), b.detach().to(torch.bfloat16))
+            w, b = self._bf16
+            x = x.to(torch.bfloat16)
+        elif x.dtype != w.dtype or x.dtype not in (torch.float32, torch.bfloat16):
+            return None
+        return fused_linear(x, w, b, self.relu)
 
     @torch.no_grad()
     def fold_bn(self) -> None:
