@@ -73,6 +73,7 @@ def test_config_validation_names_the_field() -> None:
         ({"min_distance": -1.0}, "min_distance"),
         ({"max_filter_checks": 0}, "max_filter_checks"),
         ({"preprocess": "x"}, "preprocess"),
+        ({"opening": "half"}, "opening"),
     ]:
         with pytest.raises(ValueError, match=field):
             PlannerConfig(**kwargs)
@@ -110,8 +111,9 @@ def test_depth_plan_frames_scores_and_limits(planner, scene, depth_result) -> No
     # the network points come from the masked depth (camera frame, within the object's depth range)
     obj = object_points_from_depth(scene.depth, scene.K, scene.mask)
     assert r.points[:, 2].min() >= obj[:, 2].min() - 1e-4 and r.points[:, 2].max() <= obj[:, 2].max() + 1e-4
-    # opening = min(width + 5 mm, 8 cm); the contact lies between the fingers at the pad line
-    assert np.allclose(r.openings, np.minimum(r.widths + 0.005, 0.08))
+    # the hand opens fully by default; the contact lies between the fingers at the pad line
+    assert planner.config.opening == "full" and np.all(r.openings == 0.08)
+    assert np.all((r.widths > 0) & (r.widths < 0.08))
     pad_centre = r.poses[:, :3, 3] + 0.1034 * r.poses[:, :3, 2]
     assert np.allclose(pad_centre - r.widths[:, None] / 2 * r.poses[:, :3, 0], r.contacts, atol=1e-5)
     assert set(r.timings) >= {"fps", "completion", "first_layer", "backbone", "heads", "decode", "filters",
@@ -222,6 +224,16 @@ def test_lazy_select_replaces_rejected_grasps() -> None:
     idx2, n2 = lazy_select(scores, contacts, 10, odd_only, max_checks=12)
     assert n2 <= 12 and np.all(idx2 % 2 == 1) and len(idx2) <= 10
     assert np.array_equal(lazy_select(scores, contacts, 10)[0], select_grasps(scores, contacts, 10))
+
+
+def test_predicted_opening_follows_the_width_head(planner, scene, depth_result) -> None:
+    r = planner.with_config(opening="predicted").plan(
+        depth=scene.depth, K=scene.K, mask=scene.mask, T_robot_camera=scene.T_robot_camera
+    )
+    # the same grasps; only the commanded opening changes: min(width + 5 mm, 8 cm)
+    assert np.allclose(r.poses, depth_result.poses) and np.allclose(r.widths, depth_result.widths)
+    assert np.allclose(r.openings, np.minimum(r.widths + 0.005, 0.08))
+    assert r.openings.min() < 0.08
 
 
 def test_collision_and_reachability_filters(planner, scene) -> None:

@@ -13,6 +13,7 @@ from pcfgrasp.simulation.experiments import (
     EXPERIMENTS,
     METHODS,
     ExperimentConfig,
+    make_planner,
     markdown_tables,
     method_fingerprint,
     run_experiment,
@@ -89,6 +90,7 @@ def test_table1_tiny_runs_and_resumes(tmp_path):
     other = ExperimentConfig(**{**cfg.__dict__, "cell": replace(FAST, open_fully=True)})
     assert setup_id(other) != setup_id(cfg)
     assert setup_id(ExperimentConfig(**{**cfg.__dict__, "trials": 7, "workers": 2})) == setup_id(cfg)
+    assert setup_id(ExperimentConfig(**{**cfg.__dict__, "opening": "predicted"})) != setup_id(cfg)
     s5 = run_experiment(other, tmp_path / "t1", progress=False, log=lambda m: None)
     assert s5["n_new_trials"] == 4 and s5["setup_id"] == setup_id(other)
 
@@ -147,3 +149,17 @@ def test_cli_errors_are_one_line(capsys):
     assert main(["sim", "table1", "--methods", "nope", "--trials", "1"]) == 2
     err = capsys.readouterr().err
     assert "methods" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_opening_sets_the_trial_cell_and_the_planner():
+    full = ExperimentConfig("table1", methods=("antipodal",), trials=1, workers=1, cell=FAST)
+    assert full.opening == "full" and full.trial_cell("right").open_fully
+    assert full.trial_cell("right").camera == "right" and not full.cell.open_fully
+    pred = ExperimentConfig(**{**full.__dict__, "opening": "predicted"})
+    assert not pred.trial_cell("opposite").open_fully
+    assert ExperimentConfig(**{**pred.__dict__, "cell": replace(FAST, open_fully=True)}).trial_cell(
+        "opposite").open_fully  # the cell's own override still wins
+    with pytest.raises(ValueError, match="opening"):
+        ExperimentConfig("table1", opening="half")
+    assert make_planner(METHODS["random_pcf"], opening="full").config.opening == "full"
+    assert make_planner(METHODS["random_pcf"], opening="predicted").config.opening == "predicted"

@@ -156,6 +156,8 @@ def _add_planner_arguments(p: argparse.ArgumentParser) -> None:
     s.add_argument("--robot-base", type=float, nargs=2, default=d.robot_base_xy, metavar=("X", "Y"),
                    help="robot base origin xy in the robot frame, for the score filter (default 0 0)")
     s.add_argument("--no-score-filter", action="store_true", help="do not apply the score filter")
+    s.add_argument("--opening", choices=("full", "predicted"), default=d.opening,
+                   help="commanded finger opening: full (0.08 m, default) or predicted by the width head")
     s.add_argument("--reachability", action="store_true",
                    help="keep only grasps the Panda reaches (IK; needs --camera-to-robot)")
     s.add_argument("--pregrasp-offset", type=float, default=d.pregrasp_offset, metavar="M",
@@ -182,6 +184,7 @@ def _planner_config(args: argparse.Namespace, collision: bool, **pre: Any) -> An
         min_distance=args.min_distance,
         score_filter=not args.no_score_filter,
         robot_base_xy=tuple(args.robot_base),
+        opening=args.opening,
         collision=collision,
         reachability=args.reachability,
         pregrasp_offset=args.pregrasp_offset,

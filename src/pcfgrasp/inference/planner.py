@@ -55,6 +55,7 @@ from torch import nn
 
 from pcfgrasp.camera import Intrinsics
 from pcfgrasp.errors import PcfgraspError
+from pcfgrasp.geometry import MAX_OPENING
 from pcfgrasp.inference.filters import check_rigid, collision_filter, reachability_filter, score_filter
 from pcfgrasp.inference.preprocess import (
     PreprocessConfig,
@@ -149,6 +150,13 @@ class PlannerConfig:
             when ``T_robot_camera`` is given in a frame whose origin is not the arm's base).
         score_position: which point of a grasp the score filter's ``A`` starts from: ``"base"`` (the pose
             translation, the paper's grasp origin) or ``"contact"`` (the finger-pad centre).
+        opening: the commanded finger opening of every grasp, which the collision filter checks and a robot
+            should open to before the approach: ``"full"`` (0.08 m, default) or ``"predicted"``
+            (``min(width + 0.005, 0.08)`` from the width head, as Contact-GraspNet and the paper). Not in
+            the paper: in the simulated Table I, opening fully raised success from 24 to 37 % (pcf) and
+            25 to 42 % (pointnet) on the same 100 scenes, because the width head often predicts too narrow
+            a width (41 % of positive points get their label's width bin on validation views); the
+            predicted width is still returned in ``widths``.
         collision: reject grasps whose open hand or straight approach path holds scene points
             (:func:`~pcfgrasp.inference.filters.collision_filter`). The scene is the ``scene_points`` given
             to :meth:`GraspPlanner.plan`, else every valid depth pixel (depth input), else the object points.
@@ -174,6 +182,7 @@ class PlannerConfig:
     score_filter: bool = True
     robot_base_xy: tuple[float, float] = (0.0, 0.0)
     score_position: str = "base"
+    opening: str = "full"
     collision: bool = False
     collision_approach: float = 0.1
     collision_margin: float = 0.002
@@ -214,6 +223,8 @@ class PlannerConfig:
         if not (math.isfinite(bx) and math.isfinite(by)):
             raise ValueError(f"robot_base_xy: expected finite (x, y) in metres, got {self.robot_base_xy!r}")
         object.__setattr__(self, "robot_base_xy", (bx, by))
+        if self.opening not in ("full", "predicted"):
+            raise ValueError(f"opening: expected 'full' or 'predicted', got {self.opening!r}")
         if self.score_position not in ("base", "contact"):
             raise ValueError(f"score_position: expected 'base' or 'contact', got {self.score_position!r}")
         for name in ("collision_approach", "collision_margin", "pregrasp_offset"):
@@ -243,7 +254,8 @@ class PlanResult:
     Attributes:
         poses: (M, 4, 4) gripper poses ``T_camera_gripper`` (ACRONYM Panda gripper frame).
         widths: (M,) predicted contact widths (distance between the two contacts), metres.
-        openings: (M,) commanded finger openings ``min(width + 0.005, 0.08)``, metres.
+        openings: (M,) commanded finger openings, metres: 0.08 (``PlannerConfig.opening='full'``) or
+            ``min(width + 0.005, 0.08)`` (``'predicted'``).
         scores: (M,) network grasp scores (probabilities).
         final_scores: (M,) scores after the score filter (equal to ``scores`` without one).
         contacts: (M, 3) the grasp contact points (the network points the grasps were predicted at).
@@ -799,6 +811,8 @@ class GraspPlanner:
         contacts_all = out["points"].cpu().double().numpy() + mean
         widths_all = out["width"].cpu().double().numpy()
         openings_all = out["opening"].cpu().double().numpy()
+        if cfg.opening == "full":
+            openings_all = np.full_like(openings_all, MAX_OPENING)
         final_all = scores_all
         if T is not None and cfg.score_filter:
             final_all = score_filter(poses_all, scores_all, T, cfg.robot_base_xy, cfg.score_position)

@@ -44,9 +44,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             help="do not reject grasps that collide with the observed scene",
         )
         p.add_argument(
-            "--open-fully",
-            action="store_true",
-            help="approach with the hand fully open instead of at the planned opening",
+            "--opening",
+            choices=("full", "predicted"),
+            default="full",
+            help="approach with the hand fully open (default) or at each method's planned opening",
         )
         p.add_argument("--weights-dir", default=None, help="folder with <name>_grasp.safetensors weights")
         p.set_defaults(func=_run, experiment=name)
@@ -73,7 +74,8 @@ def _run(args: argparse.Namespace) -> int:
         seed=args.seed,
         workers=args.workers,
         collision_filter=not args.no_collision_filter,
-        cell=CellConfig(noise=args.noise, open_fully=args.open_fully),
+        opening=args.opening,
+        cell=CellConfig(noise=args.noise),
         weights_dir=args.weights_dir,
     )
     out = Path(args.out or ("runs/sim/clutter" if args.experiment == "clutter" else "runs/sim/single"))

@@ -142,7 +142,13 @@ class ExperimentConfig:
         workers: parallel worker processes (1 = in this process).
         collision_filter: use the planner's collision filter (see the module docstring).
         max_grasps: grasps each method returns (the best is executed).
-        cell: simulated cell settings (its ``camera`` is overridden per trial).
+        opening: how far the hand opens for the approach: ``"full"`` (0.08 m, default; every method's
+            grasp is executed fully open, and the network planners check collisions for the fully open
+            hand, ``PlannerConfig.opening``) or ``"predicted"`` (each method's planned opening; the
+            network's width head, the antipodal baseline's measured width, + 5 mm). The antipodal
+            baseline checks its collisions at its measured opening either way.
+        cell: simulated cell settings (its ``camera`` is overridden per trial; ``open_fully`` is set by
+            ``opening="full"``).
         weights_dir: folder of the weights (default: the package's).
     """
 
@@ -156,6 +162,7 @@ class ExperimentConfig:
     workers: int = 2
     collision_filter: bool = True
     max_grasps: int = 20
+    opening: str = "full"
     cell: CellConfig = field(default_factory=CellConfig)
     weights_dir: str | None = None
 
@@ -183,8 +190,14 @@ class ExperimentConfig:
                 raise ValueError(f"{name}: expected a positive integer, got {v!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed: expected a non-negative integer, got {self.seed!r}")
+        if self.opening not in ("full", "predicted"):
+            raise ValueError(f"opening: expected 'full' or 'predicted', got {self.opening!r}")
         if not isinstance(self.cell, CellConfig):
             raise ValueError(f"cell: expected a CellConfig, got {type(self.cell).__name__}")
+
+    def trial_cell(self, camera: str) -> CellConfig:
+        """The cell of a trial: ``cell`` with its camera placement, fully open when ``opening == "full"``."""
+        return replace(self.cell, camera=camera, open_fully=self.cell.open_fully or self.opening == "full")
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able settings."""
@@ -204,13 +217,17 @@ def trial_seed(master: int, *key: object) -> int:
 _PLANNERS: dict[tuple[str, str | None, bool], Any] = {}
 
 
-def make_planner(spec: MethodSpec, weights_dir: str | None = None, collision: bool = True) -> Any:
+def make_planner(
+    spec: MethodSpec, weights_dir: str | None = None, collision: bool = True, opening: str = "full"
+) -> Any:
     """The planner of a method (cached per process): an object with ``plan(depth=, K=, segmap=, ...)``.
+
+    ``opening`` is the network planners' ``PlannerConfig.opening`` (the antipodal baseline ignores it).
 
     Raises:
         pcfgrasp.inference.WeightsNotFoundError: a network method whose weights are not installed.
     """
-    key = (spec.name, weights_dir, collision)
+    key = (spec.name, weights_dir, collision, opening)
     if key in _PLANNERS:
         return _PLANNERS[key]
     if spec.kind == "antipodal":
@@ -225,6 +242,7 @@ def make_planner(spec: MethodSpec, weights_dir: str | None = None, collision: bo
             score_filter=spec.score_filter,
             reachability=spec.reachability,
             collision=collision,
+            opening=opening,
         )
         if spec.kind == "random":
             planner = GraspPlanner.random_init("compact", spec.weights, seed=0, config=cfg)
@@ -270,14 +288,14 @@ def method_fingerprint(name: str, weights_dir: str | None = None) -> str:
 
 def setup_id(config: ExperimentConfig) -> str:
     """A short id (12 hex digits) of the settings that change a trial's outcome besides its key and the
-    method's weights: the seed, the collision filter, ``max_grasps`` and the cell (except the camera
-    placement, which is part of the key). Experiments that differ only in their lists (methods,
+    method's weights: the seed, the collision filter, ``max_grasps``, the opening and the cell (except the
+    camera placement, which is part of the key). Experiments that differ only in their lists (methods,
     categories, trials, cameras, scenarios) or worker count share it, and so share trials."""
     d = config.to_dict()
     cell = dict(d["cell"])
     cell.pop("camera", None)
     keep = {"seed": d["seed"], "collision_filter": d["collision_filter"], "max_grasps": d["max_grasps"],
-            "cell": cell}
+            "opening": d["opening"], "cell": cell}
     return hashlib.sha256(json.dumps(_jsonable(keep), sort_keys=True).encode()).hexdigest()[:12]
 
 
@@ -316,7 +334,7 @@ def run_trial(
     """
     seed = trial_seed(config.seed, camera, category, trial)
     obj = trial_object(category, seed)
-    cell_cfg = replace(config.cell, camera=camera)
+    cell_cfg = config.trial_cell(camera)
     out = []
     for name in methods or config.methods:
         spec = METHODS[name]
@@ -328,7 +346,7 @@ def run_trial(
             oid = cell.add_object(obj)
             cell.settle()
             obs = cell.observe(seed=seed)
-            planner = make_planner(spec, config.weights_dir, config.collision_filter)
+            planner = make_planner(spec, config.weights_dir, config.collision_filter, config.opening)
             t1 = time.perf_counter()
             res, err = _plan(planner, obs, oid, config.max_grasps)
             rec["plan_ms"] = (time.perf_counter() - t1) * 1e3
@@ -405,9 +423,9 @@ def run_clutter_round(
     """
     seed = trial_seed(config.seed, "clutter", scenario, round_index)
     spec = METHODS[method]
-    planner = make_planner(spec, config.weights_dir, config.collision_filter)
+    planner = make_planner(spec, config.weights_dir, config.collision_filter, config.opening)
     t0 = time.perf_counter()
-    with RobotCell(replace(config.cell, camera="opposite"), seed=seed) as cell:
+    with RobotCell(config.trial_cell("opposite"), seed=seed) as cell:
         _clutter_scene(cell, scenario, np.random.default_rng([seed, 7]), config.categories)
         n_objects = len(cell.objects)
         outcomes: list[str] = []

@@ -384,13 +384,37 @@ def surface_patches(
         outer = tri[idx].reshape(-1, 3)
         inner = (tri[idx] - thickness * normals[idx][:, None, :]).reshape(-1, 3)
         pts = np.unique(np.round(np.concatenate([outer, inner]), 9), axis=0)
-        try:
-            hull = trimesh.convex.convex_hull(pts)
-        except Exception:  # degenerate (zero-area) faces
-            continue
-        if hull.volume > 0:
+        hull = _convex_plate(pts)
+        if hull is not None:
             parts.append(hull)
     return parts or [mesh.convex_hull]
+
+
+def _convex_plate(points: np.ndarray) -> trimesh.Trimesh | None:
+    """The convex hull of (P, 3) points as a mesh with outward faces, or None when it has no volume.
+
+    scipy's Qhull directly (hull vertices only, each facet turned to face along its outward plane
+    normal): the same hull as ``trimesh.convex.convex_hull``, without its repair passes, which took two
+    thirds of building an object's collision plates (3.0 of 4.5 s for a 32k-face bear).
+    """
+    from scipy.spatial import ConvexHull, QhullError
+
+    try:
+        hull = ConvexHull(points)
+    except (QhullError, ValueError):  # flat or degenerate
+        return None
+    if not hull.volume > 0:
+        return None
+    used = np.unique(hull.simplices)
+    remap = np.full(len(points), -1, dtype=np.int64)
+    remap[used] = np.arange(len(used))
+    faces = remap[hull.simplices]
+    v = points[used]
+    tri = v[faces]
+    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    flip = np.einsum("ij,ij->i", normal, hull.equations[:, :3]) < 0
+    faces[flip] = faces[flip][:, ::-1]
+    return trimesh.Trimesh(vertices=v, faces=faces, process=False)
 
 
 def convex_decomposition(
