@@ -246,7 +246,8 @@ def test_collision_and_reachability_filters(planner, scene) -> None:
     assert info["n_collisions"] + info["n_unreachable"] <= info["n_checked"]
     assert r.joints is not None and r.joints.shape == (len(r), 7)
     if len(r):
-        assert collision_filter(r.poses, r.openings, pts).all()
+        assert collision_filter(r.poses, r.openings, pts).all()  # fully open (the default opening)
+        assert collision_filter(r.poses, np.minimum(r.widths + 0.005, 0.08), pts).all()  # and as predicted
         assert np.allclose(r.poses_robot, scene.T_robot_camera @ r.poses)
 
 

@@ -150,9 +150,10 @@ class PlannerConfig:
             when ``T_robot_camera`` is given in a frame whose origin is not the arm's base).
         score_position: which point of a grasp the score filter's ``A`` starts from: ``"base"`` (the pose
             translation, the paper's grasp origin) or ``"contact"`` (the finger-pad centre).
-        opening: the commanded finger opening of every grasp, which the collision filter checks and a robot
-            should open to before the approach: ``"full"`` (0.08 m, default) or ``"predicted"``
-            (``min(width + 0.005, 0.08)`` from the width head, as Contact-GraspNet and the paper). Not in
+        opening: the commanded finger opening of every grasp, which a robot should open to before the
+            approach: ``"full"`` (0.08 m, default; the collision filter checks the hand both fully open
+            and at the predicted opening) or ``"predicted"`` (``min(width + 0.005, 0.08)`` from the width
+            head, as Contact-GraspNet and the paper; the collision filter checks that opening). Not in
             the paper: in the simulated Table I, opening fully raised success from 24 to 37 % (pcf) and
             25 to 42 % (pointnet) on the same 100 scenes, because the width head often predicts too narrow
             a width (41 % of positive points get their label's width bin on validation views); the
@@ -810,9 +811,14 @@ class GraspPlanner:
         scores_all = out["score"].cpu().double().numpy()
         contacts_all = out["points"].cpu().double().numpy() + mean
         widths_all = out["width"].cpu().double().numpy()
-        openings_all = out["opening"].cpu().double().numpy()
+        predicted_all = out["opening"].cpu().double().numpy()
+        openings_all = predicted_all
+        checked: tuple[np.ndarray, ...] = (predicted_all,)
         if cfg.opening == "full":
-            openings_all = np.full_like(openings_all, MAX_OPENING)
+            # the hand opens fully, and the collision filter checks it both fully open (what the robot
+            # does) and at the predicted opening (the object fits the network's grasp)
+            openings_all = np.full_like(predicted_all, MAX_OPENING)
+            checked = (predicted_all, openings_all)
         final_all = scores_all
         if T is not None and cfg.score_filter:
             final_all = score_filter(poses_all, scores_all, T, cfg.robot_base_xy, cfg.score_position)
@@ -824,7 +830,7 @@ class GraspPlanner:
             rng = np.random.default_rng([cfg.seed, 0xC011])
             scene = scene[rng.choice(len(scene), size=cfg.collision_max_points, replace=False)]
         idx, joints, stats = self._select_and_filter(
-            final_all, contacts_all, poses_all, openings_all, poses_robot_all, scene, k
+            final_all, contacts_all, poses_all, checked, poses_robot_all, scene, k
         )
         completion = out["completion"]
         result = PlanResult(
@@ -867,12 +873,15 @@ class GraspPlanner:
         final: np.ndarray,
         contacts: np.ndarray,
         poses: np.ndarray,
-        openings: np.ndarray,
+        openings: tuple[np.ndarray, ...],
         poses_robot: np.ndarray | None,
         scene: np.ndarray | None,
         k: int,
     ) -> tuple[np.ndarray, np.ndarray | None, dict[str, int]]:
-        """Spread-out top-k with the lazy collision / reachability filters (see the module docstring)."""
+        """Spread-out top-k with the lazy collision / reachability filters (see the module docstring).
+
+        ``openings``: the (N,) finger openings the collision filter checks; a grasp must be free at each.
+        """
         cfg = self.config
         joints = np.zeros((len(final), 7)) if cfg.reachability else None
         counts = {"n_collisions": 0, "n_unreachable": 0}
@@ -880,8 +889,12 @@ class GraspPlanner:
         def check(todo: np.ndarray) -> np.ndarray:
             ok = np.ones(len(todo), dtype=bool)
             if cfg.collision and scene is not None and len(scene):
-                free = collision_filter(poses[todo], openings[todo], scene, cfg.collision_approach,
-                                        cfg.collision_margin, cfg.collision_min_points)
+                free = np.ones(len(todo), dtype=bool)
+                for op in openings:
+                    if free.any():
+                        sub = todo[free]
+                        free[free] = collision_filter(poses[sub], op[sub], scene, cfg.collision_approach,
+                                                      cfg.collision_margin, cfg.collision_min_points)
                 counts["n_collisions"] += int((~free).sum())
                 ok &= free
             if cfg.reachability and ok.any():
