@@ -39,7 +39,9 @@ def _one_torch_thread():
 
 @pytest.fixture(scope="module")
 def planner() -> GraspPlanner:
-    return GraspPlanner.random_init("compact", "pcf", seed=0, device="cpu")
+    # fp32: several tests compare with a plain forward pass (the default precision is "auto")
+    cfg = PlannerConfig(precision="fp32")
+    return GraspPlanner.random_init("compact", "pcf", seed=0, device="cpu", config=cfg)
 
 
 @pytest.fixture(scope="module")
@@ -80,6 +82,18 @@ def test_config_validation_names_the_field() -> None:
     cfg = PlannerConfig(preprocess={"z_range": (0.1, 2.0)}, robot_base_xy=[1, 2])
     assert cfg.preprocess.z_range == (0.1, 2.0) and cfg.robot_base_xy == (1.0, 2.0)
     assert cfg.replace(max_grasps=3).max_grasps == 3
+
+
+def test_precision_defaults_to_bf16_where_native(planner, scene, depth_result) -> None:
+    from pcfgrasp.models import bf16_supported
+
+    assert PlannerConfig().precision == "auto" and planner.bf16 is False
+    auto = planner.with_config(precision="auto")
+    r = auto.plan(depth=scene.depth, K=scene.K, mask=scene.mask, T_robot_camera=scene.T_robot_camera)
+    assert r.info["precision"] == ("bf16" if bf16_supported("cpu") else "fp32")
+    assert depth_result.info["precision"] == "fp32"
+    # bf16 autocast keeps the grasps: same best contacts, scores within bf16 rounding
+    assert np.abs(r.scores[:5] - depth_result.scores[:5]).max() < 0.02
 
 
 def test_planner_rejects_mismatched_point_count(planner) -> None:

@@ -143,7 +143,10 @@ def _add_planner_arguments(p: argparse.ArgumentParser) -> None:
     w.add_argument("--allow-untrained", action="store_true",
                    help="without weights, use a RANDOM network (meaningless grasps; for trying the tool)")
     w.add_argument("--device", default=None, help="torch device (default: cuda if available, else cpu)")
-    w.add_argument("--bf16", action="store_true", help="bf16 autocast (CPUs with AVX-512 BF16/AMX, CUDA)")
+    w.add_argument("--precision", choices=("auto", "fp32", "bf16"), default=d.precision,
+                   help="network precision: auto (default: bf16 autocast where the CPU/GPU has native bf16, "
+                        "else fp32), fp32 or bf16")
+    w.add_argument("--bf16", action="store_true", help="same as --precision bf16")
     w.add_argument("--threads", type=int, default=0,
                    help="torch CPU threads (0: torch's default; 1 is fastest on a heavily shared machine)")
     s = p.add_argument_group("selection and filters")
@@ -178,7 +181,7 @@ def _planner_config(args: argparse.Namespace, collision: bool, **pre: Any) -> An
 
     return PlannerConfig(
         preprocess=PreprocessConfig(**pre),
-        precision="bf16" if args.bf16 else "fp32",
+        precision="bf16" if args.bf16 else args.precision,
         max_grasps=args.max_grasps,
         score_threshold=args.threshold,
         min_distance=args.min_distance,

@@ -135,8 +135,10 @@ class PlannerConfig:
         preprocess: depth back-projection, outlier removal and FPS settings
             (:class:`~pcfgrasp.inference.preprocess.PreprocessConfig`); its ``n_points`` must equal the
             network's ``num_points`` (1024).
-        precision: ``"fp32"``, ``"bf16"`` (autocast; the device must support bf16 natively) or
-            ``"auto"`` (bf16 where supported, else fp32). The point geometry always stays fp32.
+        precision: ``"auto"`` (default: bf16 autocast where the device supports bf16 natively, else
+            fp32), ``"fp32"`` or ``"bf16"`` (the device must support it). bf16 moved scores by at most 2e-4
+            and kept every width bin (``pcfgrasp bench models``); the simulated experiments run it. The point
+            geometry always stays fp32.
         max_grasps: hard limit on the number of grasps returned (>= 1).
         score_threshold: the spread-out stage takes grasps whose final score is above this
             (Contact-GraspNet: 0.23).
@@ -174,7 +176,7 @@ class PlannerConfig:
     """
 
     preprocess: PreprocessConfig = field(default_factory=PreprocessConfig)
-    precision: str = "fp32"
+    precision: str = "auto"
     max_grasps: int = 50
     score_threshold: float = DEFAULT_THRESHOLD
     min_distance: float | None = None
