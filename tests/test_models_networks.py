@@ -363,3 +363,19 @@ def test_prepared_network_uses_fused_layers(compact_nets) -> None:
     assert pointnet2.fused_linear_available() == bool(pointnet2._FUSED_OP)
     assert fused and all(len(m.parts) == 1 for m in fused)
     assert not any(m._fused for m in compact_nets["pcf"].modules() if isinstance(m, PointConv))
+
+
+def test_max_pool_of_nonnegative_bf16_is_exact() -> None:
+    g = torch.Generator().manual_seed(0)
+    x = torch.relu(torch.randn(2, 37, 16, 24, generator=g)).bfloat16()
+    x[0, 0] = 0.0  # a neighbourhood of zeros
+    x[1, 3, 5] = 3.0e38  # large values keep their order too
+    for dim in (1, 2):
+        ref = x.amax(dim=dim)
+        got = pointnet2.max_pool(x, dim, nonnegative=True)
+        assert got.dtype == torch.bfloat16 and torch.equal(got, ref)
+    # float32 and autograd take the plain paths
+    xf = x.float().requires_grad_(True)
+    out = pointnet2.max_pool(xf, 2, nonnegative=True)
+    out.sum().backward()
+    assert torch.equal(out.detach(), xf.detach().amax(2)) and xf.grad is not None

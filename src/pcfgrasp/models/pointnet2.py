@@ -114,12 +114,20 @@ def fused_linear(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, relu
     return F.relu(out, inplace=True) if relu else out
 
 
-def max_pool(x: torch.Tensor, dim: int) -> torch.Tensor:
+def max_pool(x: torch.Tensor, dim: int, nonnegative: bool = False) -> torch.Tensor:
     """Max over ``dim``. With autograd on, ``max`` (the gradient goes to one arg-max entry: a zero fill
     and a scatter) instead of ``amax`` (whose backward spreads it over ties with several full-size
-    temporaries, measured as a quarter of a compact training step)."""
+    temporaries, measured as a quarter of a compact training step).
+
+    ``nonnegative``: the caller guarantees ``x >= 0`` (a ReLU output). A bf16 tensor without autograd
+    is then reduced as int16 bit patterns, which order like the values for non-negative numbers
+    (bit-exact; ``-0.0`` may come back as ``+0.0`` or the other way round): measured 3.5-4x faster than
+    ``amax`` on bf16 neighbourhoods of the paper-size network, where bf16 ``amax`` was slower than fp32.
+    """
     if _tracks_grad(x):
         return x.max(dim=dim).values
+    if nonnegative and x.dtype == torch.bfloat16:
+        return x.view(torch.int16).amax(dim=dim).view(torch.bfloat16)
     return x.amax(dim=dim)
 
 
@@ -426,7 +434,7 @@ class GroupedMLP(nn.Module):
             if self.in_features:
                 h = first.accumulate(h, 1, group_features(features, idx))
         h = self.mlp.rest(first.post(h))
-        return max_pool(h, dim=2)
+        return max_pool(h, dim=2, nonnegative=self.mlp.layers[-1].relu)
 
 
 def _check_points(x: torch.Tensor, name: str) -> None:
@@ -548,7 +556,8 @@ class SetAbstractionAll(nn.Module):
 
     def forward(self, xyz: torch.Tensor, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         h = self.mlp(xyz, features)
-        return xyz.new_zeros(xyz.shape[0], 1, 3), max_pool(h, dim=1).unsqueeze(1)
+        pooled = max_pool(h, dim=1, nonnegative=self.mlp.layers[-1].relu)
+        return xyz.new_zeros(xyz.shape[0], 1, 3), pooled.unsqueeze(1)
 
 
 class FeaturePropagation(nn.Module):
