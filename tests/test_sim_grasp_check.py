@@ -166,3 +166,21 @@ def test_label_top_up_verifies_more_until_enough_succeed() -> None:
     assert int((top.success & top.contact_valid).sum()) >= need or len(top.success) == 24
     with pytest.raises(ValueError, match="max_verify"):
         LabelConfig(max_verify=0)
+
+
+def test_convex_plate_matches_trimesh_hull() -> None:
+    from pcfgrasp.simulation.grasp_check import _convex_plate
+
+    rng = np.random.default_rng(0)
+    pts = rng.normal(size=(60, 3))
+    plate = _convex_plate(pts)
+    ref = trimesh.convex.convex_hull(pts)
+    assert plate is not None and plate.is_watertight and plate.is_winding_consistent
+    assert plate.volume > 0 and np.isclose(plate.volume, ref.volume, rtol=1e-9)
+    assert np.allclose(np.sort(plate.vertices, axis=0), np.sort(ref.vertices, axis=0))
+    # outward faces: every face normal points away from the centroid
+    centre = plate.vertices.mean(0)
+    assert np.all(np.einsum("ij,ij->i", plate.face_normals, plate.triangles_center - centre) > 0)
+    # a flat point set has no volume
+    flat = np.c_[rng.normal(size=(20, 2)), np.zeros(20)]
+    assert _convex_plate(flat) is None
