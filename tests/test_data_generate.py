@@ -2,6 +2,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -70,8 +71,29 @@ def test_same_seed_same_bytes_and_resume(tiny_dataset, tmp_path) -> None:
 
 def test_other_config_in_same_folder_is_refused(tiny_dataset) -> None:
     root, _ = tiny_dataset
-    with pytest.raises(ValueError, match="another config"):
+    with pytest.raises(ValueError, match=r"another config.*seed"):
         generate(root, GenerateConfig(seed=8), limit=1, show_progress=False)
+    with pytest.raises(ValueError, match="differs in label_density"):
+        generate(root, replace(TINY, label_density=None), limit=1, show_progress=False)
+
+
+def test_label_density_config_and_old_manifests() -> None:
+    from pcfgrasp.data.generate import _label_density
+    from pcfgrasp.data.objects import make_object
+
+    assert GenerateConfig().label_density == 150.0  # ACRONYM's convention
+    laptop = make_object("laptop", 1)
+    assert laptop.density > 500
+    assert _label_density(laptop, GenerateConfig()) == 150.0
+    assert _label_density(laptop, GenerateConfig(label_density=None)) == laptop.density
+    for bad in (0, -5.0, float("nan"), "heavy", True):
+        with pytest.raises(ValueError, match="label_density"):
+            GenerateConfig(label_density=bad)
+    # a manifest written before the field existed meant each object's own density
+    old = GenerateConfig().to_dict()
+    del old["label_density"]
+    assert GenerateConfig.from_dict(old).label_density is None
+    assert GenerateConfig.from_dict(GenerateConfig().to_dict()) == GenerateConfig()
 
 
 def _mesh_folder(tmp_path):

@@ -33,6 +33,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     g.add_argument("--noise", choices=NOISE_MODELS, default=d.noise)
     g.add_argument("--candidates", type=int, default=d.n_candidates, help="grasp candidates per object")
     g.add_argument("--verify", type=int, default=d.n_verify, help="candidates shake-tested per object")
+    g.add_argument("--label-density", default=str(d.label_density), metavar="KG_M3",
+                   help=f"object density in the physics labeller (default {d.label_density}, ACRONYM's), "
+                        "or 'object' for each object's own density")
     g.add_argument(
         "--source",
         action="append",
@@ -52,6 +55,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=lambda args: parser.print_help() or 0)
 
 
+def _density(text: str) -> float | None:
+    if text.strip().lower() == "object":
+        return None
+    try:
+        return float(text)
+    except ValueError:
+        raise ValueError(f"--label-density: expected kg/m^3 or 'object', got {text!r}") from None
+
+
 def _generate(args: argparse.Namespace) -> int:
     from pcfgrasp.data.generate import generate
 
@@ -64,6 +76,7 @@ def _generate(args: argparse.Namespace) -> int:
         noise=args.noise,
         n_candidates=args.candidates,
         n_verify=args.verify,
+        label_density=_density(args.label_density),
         extra_sources=tuple(args.source),
         max_extra=args.max_extra,
     )

@@ -68,6 +68,12 @@ class GenerateConfig:
             labeller's top-up: while fewer succeeded, another ``n_verify`` candidates are tested, up to
             ``max_verify`` in all.
         max_verify: the top-up's limit of verified candidates per object.
+        label_density: the density (kg/m^3) of every object in the physics labeller, ACRONYM's convention
+            (both real ACRONYM files here store 150 kg/m^3, friction 1.0); ``None`` uses each object's own
+            density (realistic masses: a laptop of 900-1400 kg/m^3 weighs 1.5-2 kg). Measured on one
+            laptop: 0 of 128 shake-tested grasps held at its own 2.1 kg, 68 at 150 kg/m^3; a mug, a bottle
+            and a wineglass changed by 1, 1 and 18 of 128. The shipped ``grasp_v1`` data set was made with
+            ``None`` (all 12 laptops skipped). The simulated robot experiments use realistic masses.
         extra_sources: additional objects, each ``"folder:PATH[:SCALE]"``, ``"pybullet_data"`` or
             ``"acronym:GRASP_DIR[:MESH_ROOT]"``; they go to the ``train`` split.
         max_extra: at most this many objects are taken from each extra source.
@@ -85,6 +91,7 @@ class GenerateConfig:
     n_verify: int = 128
     min_success: int = 10
     max_verify: int = 512
+    label_density: float | None = 150.0
     extra_sources: tuple[str, ...] = ()
     max_extra: int = 1000
 
@@ -97,6 +104,11 @@ class GenerateConfig:
             v = getattr(self, key)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"{key}: expected a positive integer, got {v!r}")
+        if self.label_density is not None:
+            d = self.label_density
+            if isinstance(d, bool) or not isinstance(d, (int, float)) or not (np.isfinite(d) and d > 0):
+                raise ValueError(f"label_density: expected a positive density in kg/m^3 or None, got {d!r}")
+            object.__setattr__(self, "label_density", float(d))
         if self.noise not in NOISE_MODELS:
             raise ValueError(f"noise: expected one of {NOISE_MODELS}, got {self.noise!r}")
         for key in ("elevation_deg", "distance"):
@@ -137,6 +149,8 @@ class GenerateConfig:
         if unknown:
             raise ValueError(f"config: unknown keys {unknown}")
         d = dict(data)
+        # manifests written before label_density existed labelled with each object's own density
+        d.setdefault("label_density", None)
         for key in ("elevation_deg", "distance", "extra_sources"):
             if key in d:
                 d[key] = tuple(d[key])
@@ -330,6 +344,13 @@ def _grasps_valid(path: Path, config: GenerateConfig | None = None) -> bool:
     return n % config.n_verify != 0
 
 
+def _label_density(obj, config: GenerateConfig) -> float:
+    """The labeller's density for ``obj``: ``config.label_density``, else the object's own (else 150)."""
+    if config.label_density is not None:
+        return float(config.label_density)
+    return float(obj.density) if obj.density else 150.0
+
+
 def _label(obj, config: GenerateConfig, seed: int, out_path: Path, mesh_path: Path) -> dict[str, int]:
     """Label one object with the physics-verified antipodal labeller; returns counts."""
     from pcfgrasp.data.labels import LabelConfig, label_object
@@ -339,7 +360,7 @@ def _label(obj, config: GenerateConfig, seed: int, out_path: Path, mesh_path: Pa
         n_verify=min(config.n_verify, config.n_candidates),
         min_success=config.min_success,
         max_verify=max(config.max_verify, config.n_verify),
-        density=float(obj.density) if obj.density else 150.0,
+        density=_label_density(obj, config),
         friction=float(obj.friction),
     )
     out_path.parent.mkdir(parents=True, exist_ok=True)
@@ -499,9 +520,17 @@ def generate(
     manifest_path = root / "manifest.json"
     if manifest_path.exists():
         old = json.loads(manifest_path.read_text())
-        if old.get("config") != config.to_dict():
+        try:
+            old_config = GenerateConfig.from_dict(old.get("config", {})).to_dict()
+        except (TypeError, ValueError):
+            old_config = old.get("config")
+        if old_config != config.to_dict():
+            new_d = config.to_dict()
+            same = isinstance(old_config, dict)
+            diff = sorted(k for k in new_d if not same or old_config.get(k) != new_d[k])
             raise ValueError(
-                f"root: {root} holds data generated with another config; use a new folder or the same config"
+                f"root: {root} holds data generated with another config (differs in {', '.join(diff)}); "
+                "use a new folder or the same config"
             )
     tasks = plan_tasks(config)
     if limit is not None:
