@@ -42,11 +42,11 @@ from pcfgrasp.models import (
     build_model,
     prepare_for_inference,
 )
-from pcfgrasp.models.pointnet2 import _FUSED_OP, set_pregroup
+from pcfgrasp.models.pointnet2 import fused_linear_available, set_pregroup
 
-if _FUSED_OP is not None:
+if fused_linear_available():
 
-    @register_flop_formula(_FUSED_OP)
+    @register_flop_formula(torch.ops.mkldnn._linear_pointwise)
     def _fused_linear_flop(
         x_shape: tuple[int, ...], w_shape: tuple[int, ...], *args: object, **kwargs: object
     ) -> int:

@@ -268,12 +268,11 @@ class PointConv(nn.Module):
         return self._fused
 
     def _fused_forward(self, x: torch.Tensor) -> torch.Tensor | None:
-        if x.device.type != "cpu" or self.bias is None or self.bn is not None:
-            return None
+        # enable_fused already required one part, a folded BatchNorm and a bias
         w, b = self.parts[0].weight, self.bias
+        if x.device.type != "cpu" or w.device.type != "cpu":
+            return None
         if torch.is_autocast_enabled("cpu") and torch.get_autocast_dtype("cpu") == torch.bfloat16:
-            if w.device.type != "cpu":
-                return None
             if self._bf16 is None:
                 self._bf16 = (w.detach().to(torch.bfloat16), b.detach().to(torch.bfloat16))
             w, b = self._bf16
