@@ -8,6 +8,8 @@ Usage::
     pcfgrasp train grasp CONFIG [same options] [--completion-checkpoint RUN_OR_CHECKPOINT]
     pcfgrasp train configs            # list the packaged configs
     pcfgrasp train show CONFIG        # print a config as YAML (after the overrides)
+    pcfgrasp train export RUN NAME    # a run's best network as shipped weights
+    pcfgrasp train evaluate WEIGHTS... --data DIR [--split test] [--out DIR]   # per-category metrics
 
 ``CONFIG`` is a YAML file or a packaged config name (``completion_compact``, ``compact_pcf``, ...).
 Data-parallel: ``torchrun --nproc_per_node=N -m pcfgrasp train ...`` (``--batch-size`` is per process).
@@ -104,6 +106,32 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     e.add_argument("--weights-dir", default=None, help="target folder (default: the package's weights/)")
     e.add_argument("--dtype", choices=("float16", "float32"), default="float16", help="storage type")
     e.set_defaults(func=_export)
+    v = sub.add_parser(
+        "evaluate",
+        help="precision and coverage of grasp networks per category on a data split (JSON, PNG)",
+        description="Evaluate trained grasp networks on a split of a generated data set, per object "
+        "category and for the unseen / seen groups (pcfgrasp.training.evaluate). WEIGHTS are shipped "
+        "weights names (default, compact_pointnet, ...), run directories or checkpoints, optionally "
+        "as LABEL=WEIGHTS.",
+    )
+    v.add_argument("weights", metavar="WEIGHTS", nargs="+", help="[LABEL=]name, run directory or checkpoint")
+    v.add_argument("--data", metavar="DIR", required=True, help="data directory with <split>/ shards")
+    v.add_argument("--split", default="test", help="split to evaluate (default: test)")
+    v.add_argument("--out", metavar="DIR", default=None, help="write evaluation.json and PNG charts here")
+    v.add_argument("--view-stride", type=int, default=1, metavar="N", help="every N-th view of each shard")
+    v.add_argument("--top-k", type=int, nargs="+", default=[1, 10], metavar="K", help="precision@K")
+    v.add_argument(
+        "--score-threshold", type=float, nargs="+", default=[0.5, 0.2], metavar="T", help="coverage@T"
+    )
+    v.add_argument("--all-labels", action="store_true", help="compare with every label grasp, not only "
+                   "the table-free ones")
+    v.add_argument("--batch-size", type=int, default=16, metavar="N")
+    v.add_argument("--bf16", action="store_true", help="bf16 autocast")
+    v.add_argument("--device", default="cpu", help="cpu (default), cuda, cuda:N")
+    v.add_argument("--completion-checkpoint", metavar="PATH", default=None,
+                   help="completion weights for grasp files saved without theirs (exported weights)")
+    v.add_argument("--no-progress", action="store_true", help="no progress bar")
+    v.set_defaults(func=_evaluate)
     parser.set_defaults(func=lambda args: parser.print_help() or 0)
 
 
@@ -202,6 +230,73 @@ def _export(args: argparse.Namespace) -> int:
                 )
         out = save_model(model, paths["grasp"], dtype=args.dtype, include_completion=False)
     print(f"wrote {out} ({out.stat().st_size / 1e6:.1f} MB) from {src}")
+    return 0
+
+
+def _load_grasp_network(spec: str, device: str, completion: str | None) -> Any:
+    """A prepared grasp network from a shipped weights name, a run directory or a checkpoint."""
+    from pathlib import Path
+
+    from pcfgrasp.inference.planner import GraspPlanner
+    from pcfgrasp.models import GraspNet, load_model, prepare_for_inference
+    from pcfgrasp.training.checkpoint import resolve_model_checkpoint
+
+    if not Path(spec).expanduser().exists():
+        return GraspPlanner.from_pretrained(spec, device=device).network
+    path = resolve_model_checkpoint(Path(spec).expanduser())
+    model = load_model(path, completion_checkpoint=completion)
+    if not isinstance(model, GraspNet):
+        raise ValueError(f"weights: {path} holds a completion network, not a grasp network")
+    return prepare_for_inference(model, inplace=True).to(device)
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from pcfgrasp.training.evaluate import (
+        EvalConfig,
+        evaluate_grasp_network,
+        format_table,
+        plot_evaluation,
+        save_results,
+    )
+
+    config = EvalConfig(
+        split=args.split,
+        top_k=tuple(args.top_k),
+        score_thresholds=tuple(args.score_threshold),
+        table_free=not args.all_labels,
+        view_stride=args.view_stride,
+        batch_size=args.batch_size,
+        bf16=args.bf16,
+    )
+    specs: dict[str, str] = {}
+    for item in args.weights:
+        label, _, spec = item.rpartition("=") if "=" in item else ("", "", item)
+        if not label:  # a run or checkpoint directory's name, a file's stem, or the weights name
+            path = Path(spec)
+            label = (path.parent.name if path.stem == "model" else path.stem) if path.is_file() else path.name
+            label = label or spec
+        if label in specs:
+            raise ValueError(f"weights: the label {label!r} is given twice (use LABEL=WEIGHTS)")
+        specs[label] = spec
+    results = {}
+    for label, spec in specs.items():
+        net = _load_grasp_network(spec, args.device, args.completion_checkpoint)
+        results[label] = evaluate_grasp_network(
+            net, args.data, config, device=args.device, progress=not args.no_progress
+        )
+        results[label]["weights"] = spec
+    print(format_table(results))
+    if args.out:
+        out = Path(args.out)
+        save_results({"config": next(iter(results.values()))["config"], "networks": results},
+                     out / "evaluation.json")
+        charts = [plot_evaluation(results, out / f"evaluation_precision{k}.png", f"precision@{k}")
+                  for k in config.top_k]
+        charts += [plot_evaluation(results, out / f"evaluation_coverage{t:g}.png", f"coverage@{t:g}")
+                   for t in config.score_thresholds]
+        print(f"wrote {out / 'evaluation.json'} and {len(charts)} charts")
     return 0
 
 

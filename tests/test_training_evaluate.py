@@ -1,0 +1,197 @@
+"""Per-category evaluation of grasp networks (pcfgrasp.training.evaluate) and `pcfgrasp train evaluate`."""
+
+from __future__ import annotations
+
+import json
+import math
+import zlib
+from pathlib import Path
+from types import SimpleNamespace
+
+import h5py
+import numpy as np
+import pytest
+import torch
+from scipy.spatial.transform import Rotation
+
+from pcfgrasp.cli import main
+from pcfgrasp.models import build_model, save_model
+from pcfgrasp.training.dataset import TrainingSamples, ViewDataset
+from pcfgrasp.training.evaluate import EvalConfig, evaluate_grasp_network, format_table, view_categories
+from pcfgrasp.training.metrics import label_grasp_poses
+from test_training_helpers import one_thread, tiny_data, tiny_grasp
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory) -> Path:
+    root = tiny_data(tmp_path_factory.mktemp("eval_data"), train=1, val=2, views=3, seed=3)
+    # the second val object becomes an "apple" (an unseen category): a shard's category is plain data
+    shard = sorted((root / "val").glob("*.h5"))[1]
+    with h5py.File(shard, "r+") as f:
+        cats = f["objects/category"]
+        cats[...] = np.array([b"apple"] * len(cats), dtype=cats.dtype)
+    return root
+
+
+@pytest.fixture(scope="module")
+def net() -> torch.nn.Module:
+    torch.manual_seed(0)
+    return build_model(tiny_grasp("pointnet")).eval()
+
+
+def _labels(data: Path) -> list[tuple[str, torch.Tensor, torch.Tensor]]:
+    """(category, centred points (N, 3), label poses (G, 4, 4)) of every val view."""
+    ds = ViewDataset(data, "val")
+    samples = TrainingSamples(ds)
+    cats = view_categories(ds)
+    out = []
+    for i in range(len(ds)):
+        s = samples[i]
+        poses = label_grasp_poses(
+            torch.as_tensor(s["contact_points"]).float(), torch.as_tensor(s["approach"]).float()
+        )
+        out.append((cats[i], torch.as_tensor(s["points"]).float(), poses))
+    return out
+
+
+def _brute_force(pred: np.ndarray, score: np.ndarray, label: np.ndarray, k: int, t: float) -> tuple:
+    """Precision hits / count and coverage hits by explicit loops (scipy rotations)."""
+    flip = Rotation.from_euler("z", np.pi)
+
+    def match(a: np.ndarray, b: np.ndarray) -> bool:
+        if np.linalg.norm(a[:3, 3] - b[:3, 3]) > 0.02:
+            return False
+        ra, rb = Rotation.from_matrix(a[:3, :3]), Rotation.from_matrix(b[:3, :3])
+        angle = min((ra.inv() * rb).magnitude(), (ra.inv() * rb * flip).magnitude())
+        return angle <= math.radians(30.0)
+
+    top = np.argsort(-score, kind="stable")[:k]
+    p_hits = sum(any(match(pred[i], lab) for lab in label) for i in top)
+    keep = np.flatnonzero(score > t)
+    c_hits = sum(any(match(pred[i], lab) for i in keep) for lab in label)
+    return p_hits, len(top), c_hits
+
+
+class _Oracle(torch.nn.Module):
+    """Predicts a view's own label grasps (found by its points), optionally perturbed, with given scores.
+
+    ``noise=0``: every point predicts a label grasp with score 0.9 (perfect precision and coverage).
+    ``noise>0``: the poses are moved by up to ~``noise`` metres and turned by up to ~``2 * noise`` radians per
+    centimetre, scores are random; the perturbation of a view depends only on its points, so a view gives the
+    same predictions alone or in a batch.
+    """
+
+    def __init__(self, views: list[tuple[str, torch.Tensor, torch.Tensor]], noise: float = 0.0) -> None:
+        super().__init__()
+        self.by_points = {pts[0].numpy().tobytes(): labels for _, pts, labels in views}
+        self.noise = noise
+
+    def forward(self, points: torch.Tensor) -> SimpleNamespace:
+        poses, scores = [], []
+        for pts in points:
+            key = pts[0].numpy().tobytes()
+            labels = self.by_points[key]
+            idx = torch.arange(pts.shape[0]) % labels.shape[0]
+            p = labels[idx].clone()
+            score = torch.full((pts.shape[0],), 0.9)
+            if self.noise:
+                rng = np.random.default_rng(zlib.crc32(key))
+                rot = Rotation.from_rotvec(rng.normal(size=(len(p), 3)) * self.noise * 100 * 0.35)
+                p[:, :3, :3] = torch.as_tensor(rot.as_matrix(), dtype=p.dtype) @ p[:, :3, :3]
+                p[:, :3, 3] += torch.as_tensor(rng.normal(size=(len(p), 3)) * self.noise, dtype=p.dtype)
+                score = torch.as_tensor(rng.uniform(size=len(p)), dtype=torch.float32)
+            poses.append(p)
+            scores.append(score)
+        return SimpleNamespace(poses=torch.stack(poses), score=torch.stack(scores))
+
+
+def test_metrics_equal_a_brute_force_reference(data) -> None:
+    config = EvalConfig(
+        split="val", top_k=(1, 5), score_thresholds=(0.45, 0.55), table_free=False, batch_size=2
+    )
+    views = _labels(data)
+    net = _Oracle(views, noise=0.012)
+    with one_thread():
+        res = evaluate_grasp_network(net, data, config)
+        ref: dict[str, dict[str, float]] = {}
+        for cat, pts, labels in views:
+            with torch.no_grad():
+                out = net(pts[None])
+            pred, score = out.poses[0].double().numpy(), out.score[0].double().numpy()
+            lab = labels.double().numpy()
+            r = ref.setdefault(cat, {"views": 0, "labels": 0})
+            r["views"] += 1
+            r["labels"] += len(lab)
+            for k, t in ((1, 0.45), (5, 0.55)):
+                ph, pc, ch = _brute_force(pred, score, lab, k, t)
+                r[f"ph{k}"] = r.get(f"ph{k}", 0) + ph
+                r[f"pc{k}"] = r.get(f"pc{k}", 0) + pc
+                r[f"ch{t}"] = r.get(f"ch{t}", 0) + ch
+    assert sorted(res["categories"]) == ["apple", "box"]
+    for cat, r in ref.items():
+        got = res["categories"][cat]
+        assert got["views"] == r["views"] == 3
+        assert got["label_grasps"] == r["labels"]
+        for k in (1, 5):
+            assert got[f"precision@{k}"] == pytest.approx(r[f"ph{k}"] / r[f"pc{k}"])
+        for t in (0.45, 0.55):
+            assert got[f"coverage@{t:g}"] == pytest.approx(r[f"ch{t}"] / r["labels"])
+        assert 0 < r["ph5"] < r["pc5"] and 0 < r["ch0.45"] < r["labels"]  # neither all hits nor none
+    # groups: the mean over their categories (one category each here)
+    g = res["groups"]
+    assert g["unseen"]["precision@5"] == res["categories"]["apple"]["precision@5"]
+    assert g["seen"]["precision@5"] == res["categories"]["box"]["precision@5"]
+    mean = (res["categories"]["apple"]["coverage@0.45"] + res["categories"]["box"]["coverage@0.45"]) / 2
+    assert g["all"]["coverage@0.45"] == pytest.approx(mean)
+    assert g["all"]["views"] == 6 and g["all"]["categories"] == 2
+
+
+def test_the_label_grasps_themselves_score_full_precision_and_coverage(data) -> None:
+    views = _labels(data)
+    assert all(len(v[2]) > 0 for v in views)
+    config = EvalConfig(split="val", top_k=(1, 10), score_thresholds=(0.5, 0.95), table_free=False)
+    res = evaluate_grasp_network(_Oracle(views), data, config)
+    for rates in [*res["categories"].values(), *res["groups"].values()]:
+        assert rates["precision@1"] == 1.0 and rates["precision@10"] == 1.0
+        assert rates["coverage@0.5"] == 1.0
+        assert rates["coverage@0.95"] == 0.0  # nothing scores above 0.95
+
+
+def test_view_stride_takes_every_nth_view_of_each_shard(data, net) -> None:
+    with one_thread():
+        res = evaluate_grasp_network(net, data, EvalConfig(split="val", view_stride=2, table_free=False))
+    assert res["groups"]["all"]["views"] == 4  # views 0 and 2 of two 3-view shards
+    assert "precision@10" in format_table({"tiny": res})
+
+
+def test_bad_config_and_inputs_name_the_argument(data, net) -> None:
+    with pytest.raises(ValueError, match="top_k"):
+        EvalConfig(top_k=(0,))
+    with pytest.raises(ValueError, match="score_thresholds"):
+        EvalConfig(score_thresholds=(1.5,))
+    with pytest.raises(ValueError, match="view_stride"):
+        EvalConfig(view_stride=0)
+    with pytest.raises(ValueError, match="split"):
+        evaluate_grasp_network(net, data, EvalConfig(split="test"))
+    with pytest.raises(ValueError, match="model"):
+        evaluate_grasp_network("net", data)  # type: ignore[arg-type]
+
+
+def test_cli_evaluates_checkpoints_and_writes_json_and_charts(data, net, tmp_path, capsys) -> None:
+    ckpt = save_model(net, tmp_path / "ckpt")
+    out = tmp_path / "eval"
+    with one_thread():
+        rc = main(["train", "evaluate", f"tiny={ckpt}", str(ckpt), "--data", str(data), "--split", "val",
+                   "--all-labels", "--out", str(out), "--no-progress", "--top-k", "3"])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "| tiny |" in text and "| ckpt |" in text
+    saved = json.loads((out / "evaluation.json").read_text())
+    assert set(saved["networks"]) == {"tiny", "ckpt"}
+    a, b = (saved["networks"][n]["groups"]["all"] for n in ("tiny", "ckpt"))
+    assert a == b  # the same network twice
+    assert saved["config"]["top_k"] == [3]
+    for name in ("evaluation_precision3.png", "evaluation_coverage0.5.png", "evaluation_coverage0.2.png"):
+        assert (out / name).read_bytes()[:4] == b"\x89PNG"
+    assert main(["train", "evaluate", str(ckpt), "--data", str(data), "--split", "nosuch"]) == 2
+    assert "nosuch" in capsys.readouterr().err
