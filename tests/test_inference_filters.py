@@ -11,6 +11,9 @@ from pcfgrasp.geometry.transforms import make_transform, random_rotation
 from pcfgrasp.gripper import PANDA
 from pcfgrasp.inference.filters import (
     PandaIK,
+    closing_filter,
+    closing_region,
+    closing_region_counts,
     collision_counts,
     collision_filter,
     direction_scores,
@@ -267,3 +270,48 @@ def test_collision_filter_validates():
     with pytest.raises(ValueError, match="min_points"):
         collision_filter(T, [0.08], np.zeros((3, 3)), min_points=0)
     assert collision_filter(T, [0.08], np.zeros((0, 3))).tolist() == [True]
+
+
+def test_closing_region_is_the_volume_between_the_pads():
+    lo, hi = closing_region(0.06)
+    assert lo[0] == pytest.approx(-0.03) and hi[0] == pytest.approx(0.03)
+    assert hi[1] - lo[1] == pytest.approx(PANDA.finger_width, abs=1e-3)
+    assert lo[2] == pytest.approx(PANDA.finger_joint_z, abs=1e-3)
+    assert hi[2] == pytest.approx(PANDA.finger_tip_z, abs=1e-3)
+    T = np.eye(4)[None]
+    centre = np.array([[0.0, 0.0, 0.1034]])  # on the line between the pad centres
+    assert closing_filter(T, [0.08], centre).tolist() == [True]
+    assert closing_filter(T, [0.02], [[0.015, 0.0, 0.1034]]).tolist() == [False]  # beyond a 2 cm opening
+    assert closing_filter(T, [0.08], [[0.0, 0.02, 0.1034]]).tolist() == [False]  # beside the fingers
+    assert closing_filter(T, [0.08], [[0.0, 0.0, 0.03]]).tolist() == [False]  # in the palm, not between
+    obj = _box_points([-0.03, -0.03, 0.07], [0.03, 0.03, 0.16])
+    assert closing_filter(T, [0.08], obj, min_points=10).tolist() == [True]
+    assert closing_filter(T, [0.08], obj, min_points=10**6).tolist() == [False]
+
+
+def test_closing_counts_equal_a_mesh_containment_reference():
+    import trimesh
+
+    rng = np.random.default_rng(5)
+    poses = np.stack(
+        [make_transform(random_rotation(rng=rng), rng.normal(scale=0.03, size=3)) for _ in range(6)]
+    )
+    openings = rng.uniform(0.0, 0.08, size=6)
+    pts = rng.uniform(-0.15, 0.15, size=(20000, 3))
+    counts = closing_region_counts(poses, openings, pts)
+    for T, o, c in zip(poses, openings, counts, strict=True):
+        lo, hi = closing_region(o)
+        box = trimesh.creation.box(extents=hi - lo, transform=T @ make_transform(np.eye(3), (lo + hi) / 2))
+        assert c == int(box.contains(pts).sum())
+    assert counts.sum() > 0
+
+
+def test_closing_filter_validates():
+    T = np.eye(4)[None]
+    with pytest.raises(ValueError, match="openings"):
+        closing_filter(T, [0.08, 0.02], np.zeros((3, 3)))
+    with pytest.raises(ValueError, match="points"):
+        closing_filter(T, [0.08], np.zeros((3, 2)))
+    with pytest.raises(ValueError, match="min_points"):
+        closing_filter(T, [0.08], np.zeros((3, 3)), min_points=0)
+    assert closing_filter(T, [0.08], np.zeros((0, 3))).tolist() == [False]

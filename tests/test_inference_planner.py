@@ -14,7 +14,13 @@ import numpy as np
 import pytest
 import torch
 
-from pcfgrasp.inference import collision_filter, read_results, score_filter, select_grasps
+from pcfgrasp.inference import (
+    closing_region_counts,
+    collision_filter,
+    read_results,
+    score_filter,
+    select_grasps,
+)
 from pcfgrasp.inference.demo import demo_scene, robot_pose_opposite_camera
 from pcfgrasp.inference.planner import (
     GraspPlanner,
@@ -263,6 +269,20 @@ def test_collision_and_reachability_filters(planner, scene) -> None:
         assert collision_filter(r.poses, r.openings, pts).all()  # fully open (the default opening)
         assert collision_filter(r.poses, np.minimum(r.widths + 0.005, 0.08), pts).all()  # and as predicted
         assert np.allclose(r.poses_robot, scene.T_robot_camera @ r.poses)
+
+
+def test_closing_filter_keeps_grasps_that_close_on_the_object(planner, scene) -> None:
+    pts = object_points_from_depth(scene.depth, scene.K, scene.mask)
+    p = planner.with_config(closing_min_points=5, max_grasps=10, max_filter_checks=64)
+    r = p.plan(pts)
+    assert r.info["n_empty"] <= r.info["n_checked"] <= 64
+    if len(r):
+        assert (closing_region_counts(r.poses, r.openings, pts) >= 5).all()
+    # nothing can hold more points than the object has: every grasp is rejected, and counted
+    none = planner.with_config(closing_min_points=len(pts) + 1, max_filter_checks=8).plan(pts)
+    assert len(none) == 0 and none.info["n_empty"] == none.info["n_checked"] == 8
+    off = planner.plan(pts)
+    assert off.info["n_empty"] == 0
 
 
 def test_robot_pose_opposite_camera() -> None:

@@ -2,7 +2,7 @@
 
 - :mod:`pcfgrasp.inference.preprocess`  depth -> object points -> 1024 centred FPS points
 - :mod:`pcfgrasp.inference.filters`     the paper's score filter; Panda reachability (IK) and
-  collision checks
+  collision checks; the closing check (object points between the open fingers)
 - :mod:`pcfgrasp.inference.select`      top-k and Contact-GraspNet's spread-out top-k
 - :mod:`pcfgrasp.inference.io`          input readers (npz/npy, depth PNG, PLY/PCD/XYZ) and result
   writers (JSON, NPZ, GraspNet-API array)
@@ -14,6 +14,8 @@ Frames: the network works in the mean-centred camera frame; everything here take
 from pcfgrasp.inference.filters import (
     IKSolution,
     PandaIK,
+    closing_filter,
+    closing_region_counts,
     collision_counts,
     collision_filter,
     direction_scores,
@@ -52,6 +54,8 @@ __all__ = [
     "PandaIK",
     "PreprocessConfig",
     "adaptive_outlier_mask",
+    "closing_filter",
+    "closing_region_counts",
     "collision_counts",
     "collision_filter",
     "direction_scores",

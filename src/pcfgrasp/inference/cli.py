@@ -161,6 +161,9 @@ def _add_planner_arguments(p: argparse.ArgumentParser) -> None:
     s.add_argument("--no-score-filter", action="store_true", help="do not apply the score filter")
     s.add_argument("--opening", choices=("full", "predicted"), default=d.opening,
                    help="commanded finger opening: full (0.08 m, default) or predicted by the width head")
+    s.add_argument("--closing-min-points", type=int, default=d.closing_min_points, metavar="N",
+                   help="reject grasps with fewer than N observed object points between the open fingers "
+                        f"(0: off; default {d.closing_min_points})")
     s.add_argument("--reachability", action="store_true",
                    help="keep only grasps the Panda reaches (IK; needs --camera-to-robot)")
     s.add_argument("--pregrasp-offset", type=float, default=d.pregrasp_offset, metavar="M",
@@ -189,6 +192,7 @@ def _planner_config(args: argparse.Namespace, collision: bool, **pre: Any) -> An
         robot_base_xy=tuple(args.robot_base),
         opening=args.opening,
         collision=collision,
+        closing_min_points=args.closing_min_points,
         reachability=args.reachability,
         pregrasp_offset=args.pregrasp_offset,
     )

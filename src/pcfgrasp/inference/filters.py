@@ -6,6 +6,8 @@
   reach the pre-grasp and grasp poses, by PyBullet inverse kinematics verified by forward kinematics.
 - :func:`collision_filter` (beyond the paper) rejects grasps whose open hand, or its straight approach
   path, contains points of the observed scene cloud.
+- :func:`closing_filter` (beyond the paper) rejects grasps with (almost) no object points between the
+  open fingers: the hand would close on nothing.
 
 Frames: ``camera`` is the OpenCV camera frame of the depth image (not the network's mean-centred frame:
 move network poses back with :func:`pcfgrasp.inference.preprocess.uncenter_poses` first); ``robot`` is
@@ -661,3 +663,72 @@ def collision_filter(
         raise ValueError(f"min_points: expected a positive integer, got {min_points!r}")
     counts = collision_counts(poses, openings, scene_points, approach_distance, margin, gripper)
     return counts < min_points
+
+
+def closing_region(opening: float, gripper: PandaGripper = PANDA) -> np.ndarray:
+    """(2, 3) the box the finger pads sweep when the hand closes from ``opening``, gripper frame.
+
+    ``x`` between the fingers' inner faces (+-opening / 2), ``y`` and ``z`` the fingers' extent (the
+    collision mesh's finger bounds: y +-0.0105, z 0.0585..0.1122). Metres.
+    """
+    o = gripper.check_opening(opening)
+    _, (flo, fhi) = _hand_bounds(gripper)
+    return np.array([[-o / 2, flo[1], flo[2]], [o / 2, fhi[1], fhi[2]]])
+
+
+def closing_region_counts(
+    poses: object, openings: object, points: object, gripper: PandaGripper = PANDA
+) -> np.ndarray:
+    """(M,) number of points inside each grasp's closing region (:func:`closing_region`).
+
+    Args:
+        poses: (M, 4, 4) gripper poses in a frame F.
+        openings: (M,) finger openings in metres (clipped into [0, 0.08]).
+        points: (P, 3) points in F (the observed object), metres.
+        gripper: the hand model.
+    """
+    poses = check_poses(poses)
+    m = len(poses)
+    op = _check_vector(openings, "openings", m)
+    if (op < -1e-9).any():
+        raise ValueError("openings: expected non-negative openings in metres")
+    op = np.clip(op, 0.0, gripper.max_opening)
+    pts = _as_numpy(points, "points")
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise ValueError(f"points: expected shape (P, 3), got {pts.shape}")
+    if not np.isfinite(pts).all():
+        raise ValueError("points: contains NaN or inf")
+    counts = np.zeros(m, dtype=np.int64)
+    if m == 0 or len(pts) == 0:
+        return counts
+    pts = pts.astype(np.float64)
+    for i in range(m):
+        lo, hi = closing_region(float(op[i]), gripper)
+        local = (pts - poses[i, :3, 3]) @ poses[i, :3, :3]
+        counts[i] = int(np.all((local >= lo) & (local <= hi), axis=1).sum())
+    return counts
+
+
+def closing_filter(
+    poses: object, openings: object, points: object, min_points: int = 1, gripper: PandaGripper = PANDA
+) -> np.ndarray:
+    """Which grasps would close on the object (beyond the paper): at least ``min_points`` of the observed
+    object ``points`` lie between the open fingers (:func:`closing_region_counts`).
+
+    A grasp network's pose can put the hand beside the object (a wrong closing direction or depth); such a
+    grasp closes on nothing. Only the observed (camera-facing) side of the object is seen, so the test is
+    one-sided: a grasp that holds observed points may still miss.
+
+    Args:
+        poses: (M, 4, 4) gripper poses in a frame F.
+        openings: (M,) finger openings in metres (the opening the hand closes from).
+        points: (P, 3) the observed object points in F, metres.
+        min_points: points that the closing region must hold (>= 1).
+        gripper: the hand model.
+
+    Returns:
+        (M,) bool, True where the closing region holds at least ``min_points`` points.
+    """
+    if isinstance(min_points, bool) or not isinstance(min_points, (int, np.integer)) or min_points < 1:
+        raise ValueError(f"min_points: expected a positive integer, got {min_points!r}")
+    return closing_region_counts(poses, openings, points, gripper) >= min_points

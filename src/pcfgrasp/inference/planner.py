@@ -11,10 +11,11 @@
    backbone, four heads, decoding into one gripper pose per input point, all in the centred frame.
 3. **Post-processing**: poses back to the camera frame; the paper's score filter (ScF, with a
    camera-to-robot transform); Contact-GraspNet's spread-out top-k (farthest point sampling over grasps
-   above a score threshold, then the best remaining) with a hard limit; optional collision (scene points
-   in the open hand or its approach path) and reachability (Panda IK of pre-grasp and grasp) filters.
+   above a score threshold, then the best remaining) with a hard limit; optional closing (observed object
+   points between the open fingers), collision (scene points in the open hand or its approach path) and
+   reachability (Panda IK of pre-grasp and grasp) filters.
 
-The expensive filters (collision, IK) run lazily: only the grasps the selection picks are checked; a
+The expensive filters (closing, collision, IK) run lazily: only the grasps the selection picks are checked; a
 rejected grasp is removed and the selection re-run over the rest, until the selected set passes, the
 candidates run out, or ``PlannerConfig.max_filter_checks`` grasps have been checked.
 
@@ -56,7 +57,13 @@ from torch import nn
 from pcfgrasp.camera import Intrinsics
 from pcfgrasp.errors import PcfgraspError
 from pcfgrasp.geometry import MAX_OPENING
-from pcfgrasp.inference.filters import check_rigid, collision_filter, reachability_filter, score_filter
+from pcfgrasp.inference.filters import (
+    check_rigid,
+    closing_filter,
+    collision_filter,
+    reachability_filter,
+    score_filter,
+)
 from pcfgrasp.inference.preprocess import (
     PreprocessConfig,
     prepare_points,
@@ -167,6 +174,9 @@ class PlannerConfig:
         collision_margin: clearance added around the hand boxes, metres.
         collision_min_points: scene points that make a collision (tolerates isolated depth noise).
         collision_max_points: the scene cloud is reduced to a random subset of this many points first.
+        closing_min_points: reject grasps with fewer than this many observed object points between the
+            open fingers at the commanded opening (:func:`~pcfgrasp.inference.filters.closing_filter`: the
+            hand would close on nothing); 0 turns the check off. Not in the paper.
         reachability: reject grasps the Panda cannot reach (IK of pre-grasp and grasp, verified by forward
             kinematics; :func:`~pcfgrasp.inference.filters.reachability_filter`). Needs ``T_robot_camera``.
         pregrasp_offset: pre-grasp distance behind the grasp along -approach, metres.
@@ -191,6 +201,7 @@ class PlannerConfig:
     collision_margin: float = 0.002
     collision_min_points: int = 3
     collision_max_points: int = 20_000
+    closing_min_points: int = 0
     reachability: bool = False
     pregrasp_offset: float = 0.1
     max_filter_checks: int = 256
@@ -236,6 +247,7 @@ class PlannerConfig:
             )
         _check_pos_int(self.collision_min_points, "collision_min_points")
         _check_pos_int(self.collision_max_points, "collision_max_points")
+        _check_pos_int(self.closing_min_points, "closing_min_points", allow_zero=True)
         _check_pos_int(self.max_filter_checks, "max_filter_checks")
         _check_pos_int(self.seed, "seed", allow_zero=True)
 
@@ -832,7 +844,7 @@ class GraspPlanner:
             rng = np.random.default_rng([cfg.seed, 0xC011])
             scene = scene[rng.choice(len(scene), size=cfg.collision_max_points, replace=False)]
         idx, joints, stats = self._select_and_filter(
-            final_all, contacts_all, poses_all, checked, poses_robot_all, scene, k
+            final_all, contacts_all, poses_all, checked, poses_robot_all, scene, k, obj, openings_all
         )
         completion = out["completion"]
         result = PlanResult(
@@ -879,25 +891,33 @@ class GraspPlanner:
         poses_robot: np.ndarray | None,
         scene: np.ndarray | None,
         k: int,
+        obj: np.ndarray | None = None,
+        commanded: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray | None, dict[str, int]]:
-        """Spread-out top-k with the lazy collision / reachability filters (see the module docstring).
+        """Spread-out top-k with the lazy closing / collision / reachability filters (module docstring).
 
         ``openings``: the (N,) finger openings the collision filter checks; a grasp must be free at each.
+        ``obj`` (P, 3) and ``commanded`` (N,): the object points and the openings the closing filter checks.
         """
         cfg = self.config
         joints = np.zeros((len(final), 7)) if cfg.reachability else None
-        counts = {"n_collisions": 0, "n_unreachable": 0}
+        counts = {"n_collisions": 0, "n_unreachable": 0, "n_empty": 0}
+        closing = cfg.closing_min_points > 0 and obj is not None and commanded is not None
 
         def check(todo: np.ndarray) -> np.ndarray:
             ok = np.ones(len(todo), dtype=bool)
-            if cfg.collision and scene is not None and len(scene):
-                free = np.ones(len(todo), dtype=bool)
+            if closing:
+                assert obj is not None and commanded is not None
+                ok = closing_filter(poses[todo], commanded[todo], obj, cfg.closing_min_points)
+                counts["n_empty"] += int((~ok).sum())
+            if cfg.collision and scene is not None and len(scene) and ok.any():
+                free = ok.copy()
                 for op in openings:
                     if free.any():
                         sub = todo[free]
                         free[free] = collision_filter(poses[sub], op[sub], scene, cfg.collision_approach,
                                                       cfg.collision_margin, cfg.collision_min_points)
-                counts["n_collisions"] += int((~free).sum())
+                counts["n_collisions"] += int((ok & ~free).sum())
                 ok &= free
             if cfg.reachability and ok.any():
                 assert poses_robot is not None and joints is not None
@@ -908,7 +928,7 @@ class GraspPlanner:
                 ok[np.flatnonzero(ok)[~reach]] = False
             return ok
 
-        lazy = cfg.collision or cfg.reachability
+        lazy = cfg.collision or cfg.reachability or closing
         chosen, n_checked = lazy_select(
             final, contacts, k, check if lazy else None, cfg.max_filter_checks, cfg.score_threshold,
             cfg.min_distance, cfg.max_spread, cfg.fill_threshold,

@@ -49,6 +49,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             default="full",
             help="approach with the hand fully open (default) or at each method's planned opening",
         )
+        p.add_argument(
+            "--closing-min-points",
+            type=int,
+            default=0,
+            metavar="N",
+            help="network planners reject grasps with fewer than N observed object points between the "
+            "open fingers (0: off, default)",
+        )
         p.add_argument("--weights-dir", default=None, help="folder with <name>_grasp.safetensors weights")
         p.set_defaults(func=_run, experiment=name)
     m = sub.add_parser("methods", help="list the methods and whether their weights are installed")
@@ -75,6 +83,7 @@ def _run(args: argparse.Namespace) -> int:
         workers=args.workers,
         collision_filter=not args.no_collision_filter,
         opening=args.opening,
+        closing_min_points=args.closing_min_points,
         cell=CellConfig(noise=args.noise),
         weights_dir=args.weights_dir,
     )

@@ -147,6 +147,8 @@ class ExperimentConfig:
             hand, ``PlannerConfig.opening``) or ``"predicted"`` (each method's planned opening; the
             network's width head, the antipodal baseline's measured width, + 5 mm). The antipodal
             baseline checks its collisions at its measured opening either way.
+        closing_min_points: the network planners' ``PlannerConfig.closing_min_points`` (reject grasps with
+            fewer observed object points between the open fingers; 0: off).
         cell: simulated cell settings (its ``camera`` is overridden per trial; ``open_fully`` is set by
             ``opening="full"``).
         weights_dir: folder of the weights (default: the package's).
@@ -163,6 +165,7 @@ class ExperimentConfig:
     collision_filter: bool = True
     max_grasps: int = 20
     opening: str = "full"
+    closing_min_points: int = 0
     cell: CellConfig = field(default_factory=CellConfig)
     weights_dir: str | None = None
 
@@ -188,6 +191,9 @@ class ExperimentConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"{name}: expected a positive integer, got {v!r}")
+        v = self.closing_min_points
+        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+            raise ValueError(f"closing_min_points: expected a non-negative integer, got {v!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed: expected a non-negative integer, got {self.seed!r}")
         if self.opening not in ("full", "predicted"):
@@ -218,16 +224,21 @@ _PLANNERS: dict[tuple[str, str | None, bool], Any] = {}
 
 
 def make_planner(
-    spec: MethodSpec, weights_dir: str | None = None, collision: bool = True, opening: str = "full"
+    spec: MethodSpec,
+    weights_dir: str | None = None,
+    collision: bool = True,
+    opening: str = "full",
+    closing_min_points: int = 0,
 ) -> Any:
     """The planner of a method (cached per process): an object with ``plan(depth=, K=, segmap=, ...)``.
 
-    ``opening`` is the network planners' ``PlannerConfig.opening`` (the antipodal baseline ignores it).
+    ``opening`` and ``closing_min_points`` are the network planners' ``PlannerConfig`` fields (the
+    antipodal baseline ignores them).
 
     Raises:
         pcfgrasp.inference.WeightsNotFoundError: a network method whose weights are not installed.
     """
-    key = (spec.name, weights_dir, collision, opening)
+    key = (spec.name, weights_dir, collision, opening, closing_min_points)
     if key in _PLANNERS:
         return _PLANNERS[key]
     if spec.kind == "antipodal":
@@ -243,6 +254,7 @@ def make_planner(
             reachability=spec.reachability,
             collision=collision,
             opening=opening,
+            closing_min_points=closing_min_points,
         )
         if spec.kind == "random":
             planner = GraspPlanner.random_init("compact", spec.weights, seed=0, config=cfg)
@@ -288,14 +300,17 @@ def method_fingerprint(name: str, weights_dir: str | None = None) -> str:
 
 def setup_id(config: ExperimentConfig) -> str:
     """A short id (12 hex digits) of the settings that change a trial's outcome besides its key and the
-    method's weights: the seed, the collision filter, ``max_grasps``, the opening and the cell (except the
-    camera placement, which is part of the key). Experiments that differ only in their lists (methods,
-    categories, trials, cameras, scenarios) or worker count share it, and so share trials."""
+    method's weights: the seed, the collision filter, ``max_grasps``, the opening, the closing filter (only
+    when on, so that the ids of earlier runs stay valid) and the cell (except the camera placement, which
+    is part of the key). Experiments that differ only in their lists (methods, categories, trials, cameras,
+    scenarios) or worker count share it, and so share trials."""
     d = config.to_dict()
     cell = dict(d["cell"])
     cell.pop("camera", None)
     keep = {"seed": d["seed"], "collision_filter": d["collision_filter"], "max_grasps": d["max_grasps"],
             "opening": d["opening"], "cell": cell}
+    if d.get("closing_min_points"):
+        keep["closing_min_points"] = d["closing_min_points"]
     return hashlib.sha256(json.dumps(_jsonable(keep), sort_keys=True).encode()).hexdigest()[:12]
 
 
@@ -346,7 +361,9 @@ def run_trial(
             oid = cell.add_object(obj)
             cell.settle()
             obs = cell.observe(seed=seed)
-            planner = make_planner(spec, config.weights_dir, config.collision_filter, config.opening)
+            planner = make_planner(
+                spec, config.weights_dir, config.collision_filter, config.opening, config.closing_min_points
+            )
             t1 = time.perf_counter()
             res, err = _plan(planner, obs, oid, config.max_grasps)
             rec["plan_ms"] = (time.perf_counter() - t1) * 1e3
@@ -423,7 +440,9 @@ def run_clutter_round(
     """
     seed = trial_seed(config.seed, "clutter", scenario, round_index)
     spec = METHODS[method]
-    planner = make_planner(spec, config.weights_dir, config.collision_filter, config.opening)
+    planner = make_planner(
+        spec, config.weights_dir, config.collision_filter, config.opening, config.closing_min_points
+    )
     t0 = time.perf_counter()
     with RobotCell(config.trial_cell("opposite"), seed=seed) as cell:
         _clutter_scene(cell, scenario, np.random.default_rng([seed, 7]), config.categories)
