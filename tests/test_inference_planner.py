@@ -271,6 +271,23 @@ def test_collision_and_reachability_filters(planner, scene) -> None:
         assert np.allclose(r.poses_robot, scene.T_robot_camera @ r.poses)
 
 
+def test_auto_opening_opens_fully_only_where_that_is_free(planner, scene) -> None:
+    pts = object_points_from_depth(scene.depth, scene.K, scene.mask)
+    kw = dict(collision=True, max_grasps=20, max_filter_checks=128)
+    auto = planner.with_config(opening="auto", **kw).plan(pts)
+    full = planner.with_config(opening="full", **kw).plan(pts)
+    assert len(auto) >= len(full)  # auto accepts every grasp that full accepts
+    predicted = np.minimum(auto.widths + 0.005, 0.08)
+    opened = np.isclose(auto.openings, 0.08)
+    assert np.all(opened | np.isclose(auto.openings, predicted))
+    assert collision_filter(auto.poses, predicted, pts).all()  # free at the predicted opening
+    assert collision_filter(auto.poses[opened], auto.openings[opened], pts).all()
+    narrow = ~opened & ~np.isclose(predicted, 0.08)
+    assert not collision_filter(auto.poses[narrow], np.full(narrow.sum(), 0.08), pts).any()
+    # without the collision filter there is nothing to fall back from
+    assert np.allclose(planner.with_config(opening="auto").plan(pts).openings, 0.08)
+
+
 def test_closing_filter_keeps_grasps_that_close_on_the_object(planner, scene) -> None:
     pts = object_points_from_depth(scene.depth, scene.K, scene.mask)
     p = planner.with_config(closing_min_points=5, max_grasps=10, max_filter_checks=64)

@@ -163,3 +163,12 @@ def test_opening_sets_the_trial_cell_and_the_planner():
         ExperimentConfig("table1", opening="half")
     assert make_planner(METHODS["random_pcf"], opening="full").config.opening == "full"
     assert make_planner(METHODS["random_pcf"], opening="predicted").config.opening == "predicted"
+    auto = ExperimentConfig(**{**full.__dict__, "opening": "auto"})
+    assert not auto.trial_cell("opposite").open_fully  # the planner's per-grasp opening is executed
+    assert make_planner(METHODS["random_pcf"], opening="auto").config.opening == "auto"
+    assert len({setup_id(c) for c in (full, pred, auto)}) == 3
+    closing = ExperimentConfig(**{**full.__dict__, "closing_min_points": 5})
+    assert setup_id(closing) != setup_id(full)
+    assert make_planner(METHODS["random_pcf"], closing_min_points=5).config.closing_min_points == 5
+    with pytest.raises(ValueError, match="closing_min_points"):
+        ExperimentConfig("table1", closing_min_points=-1)

@@ -159,8 +159,9 @@ def _add_planner_arguments(p: argparse.ArgumentParser) -> None:
     s.add_argument("--robot-base", type=float, nargs=2, default=d.robot_base_xy, metavar=("X", "Y"),
                    help="robot base origin xy in the robot frame, for the score filter (default 0 0)")
     s.add_argument("--no-score-filter", action="store_true", help="do not apply the score filter")
-    s.add_argument("--opening", choices=("full", "predicted"), default=d.opening,
-                   help="commanded finger opening: full (0.08 m, default) or predicted by the width head")
+    s.add_argument("--opening", choices=("full", "predicted", "auto"), default=d.opening,
+                   help="commanded finger opening: full (0.08 m, default), predicted by the width head, or "
+                        "auto (full where the open hand is collision-free, else predicted)")
     s.add_argument("--closing-min-points", type=int, default=d.closing_min_points, metavar="N",
                    help="reject grasps with fewer than N observed object points between the open fingers "
                         f"(0: off; default {d.closing_min_points})")

@@ -134,6 +134,10 @@ def _check_float(value: object, name: str, lo: float | None = None, what: str = 
     return v
 
 
+#: ``PlannerConfig.opening`` choices.
+OPENINGS = ("full", "predicted", "auto")
+
+
 @dataclass(frozen=True)
 class PlannerConfig:
     """Settings of :class:`GraspPlanner` (validated; lengths in metres).
@@ -161,8 +165,11 @@ class PlannerConfig:
             translation, the paper's grasp origin) or ``"contact"`` (the finger-pad centre).
         opening: the commanded finger opening of every grasp, which a robot should open to before the
             approach: ``"full"`` (0.08 m, default; the collision filter checks the hand both fully open
-            and at the predicted opening) or ``"predicted"`` (``min(width + 0.005, 0.08)`` from the width
-            head, as Contact-GraspNet and the paper; the collision filter checks that opening). Not in
+            and at the predicted opening), ``"predicted"`` (``min(width + 0.005, 0.08)`` from the width
+            head, as Contact-GraspNet and the paper; the collision filter checks that opening) or
+            ``"auto"`` (per grasp: fully open where the fully open hand is collision-free, else the
+            predicted opening; the predicted opening must be free either way; without the collision
+            filter the same as ``"full"``). Not in
             the paper: in the simulated Table I, opening fully raised success from 24 to 37 % (pcf) and
             25 to 42 % (pointnet) on the same 100 scenes, because the width head often predicts too narrow
             a width (41 % of positive points get their label's width bin on validation views); the
@@ -237,8 +244,8 @@ class PlannerConfig:
         if not (math.isfinite(bx) and math.isfinite(by)):
             raise ValueError(f"robot_base_xy: expected finite (x, y) in metres, got {self.robot_base_xy!r}")
         object.__setattr__(self, "robot_base_xy", (bx, by))
-        if self.opening not in ("full", "predicted"):
-            raise ValueError(f"opening: expected 'full' or 'predicted', got {self.opening!r}")
+        if self.opening not in OPENINGS:
+            raise ValueError(f"opening: expected one of {', '.join(OPENINGS)}, got {self.opening!r}")
         if self.score_position not in ("base", "contact"):
             raise ValueError(f"score_position: expected 'base' or 'contact', got {self.score_position!r}")
         for name in ("collision_approach", "collision_margin", "pregrasp_offset"):
@@ -269,8 +276,8 @@ class PlanResult:
     Attributes:
         poses: (M, 4, 4) gripper poses ``T_camera_gripper`` (ACRONYM Panda gripper frame).
         widths: (M,) predicted contact widths (distance between the two contacts), metres.
-        openings: (M,) commanded finger openings, metres: 0.08 (``PlannerConfig.opening='full'``) or
-            ``min(width + 0.005, 0.08)`` (``'predicted'``).
+        openings: (M,) commanded finger openings, metres: 0.08 (``PlannerConfig.opening='full'``),
+            ``min(width + 0.005, 0.08)`` (``'predicted'``) or either, per grasp (``'auto'``).
         scores: (M,) network grasp scores (probabilities).
         final_scores: (M,) scores after the score filter (equal to ``scores`` without one).
         contacts: (M, 3) the grasp contact points (the network points the grasps were predicted at).
@@ -828,9 +835,10 @@ class GraspPlanner:
         predicted_all = out["opening"].cpu().double().numpy()
         openings_all = predicted_all
         checked: tuple[np.ndarray, ...] = (predicted_all,)
-        if cfg.opening == "full":
+        if cfg.opening in ("full", "auto"):
             # the hand opens fully, and the collision filter checks it both fully open (what the robot
-            # does) and at the predicted opening (the object fits the network's grasp)
+            # does) and at the predicted opening (the object fits the network's grasp); "auto" falls back
+            # to the predicted opening where only that one is free (the check writes into openings_all)
             openings_all = np.full_like(predicted_all, MAX_OPENING)
             checked = (predicted_all, openings_all)
         final_all = scores_all
@@ -903,6 +911,7 @@ class GraspPlanner:
         joints = np.zeros((len(final), 7)) if cfg.reachability else None
         counts = {"n_collisions": 0, "n_unreachable": 0, "n_empty": 0}
         closing = cfg.closing_min_points > 0 and obj is not None and commanded is not None
+        auto = cfg.opening == "auto"
 
         def check(todo: np.ndarray) -> np.ndarray:
             ok = np.ones(len(todo), dtype=bool)
@@ -912,11 +921,16 @@ class GraspPlanner:
                 counts["n_empty"] += int((~ok).sum())
             if cfg.collision and scene is not None and len(scene) and ok.any():
                 free = ok.copy()
-                for op in openings:
+                for j, op in enumerate(openings):
                     if free.any():
                         sub = todo[free]
-                        free[free] = collision_filter(poses[sub], op[sub], scene, cfg.collision_approach,
-                                                      cfg.collision_margin, cfg.collision_min_points)
+                        passed = collision_filter(poses[sub], op[sub], scene, cfg.collision_approach,
+                                                  cfg.collision_margin, cfg.collision_min_points)
+                        if auto and j == len(openings) - 1 and commanded is not None:
+                            # "auto": where the fully open hand collides, open to the predicted opening
+                            commanded[sub[~passed]] = openings[0][sub[~passed]]
+                            passed[:] = True
+                        free[free] = passed
                 counts["n_collisions"] += int((ok & ~free).sum())
                 ok &= free
             if cfg.reachability and ok.any():

@@ -45,9 +45,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         )
         p.add_argument(
             "--opening",
-            choices=("full", "predicted"),
+            choices=("full", "predicted", "auto"),
             default="full",
-            help="approach with the hand fully open (default) or at each method's planned opening",
+            help="approach with the hand fully open (default), at each method's planned opening, or "
+            "auto (network planners: fully open where that is collision-free, else predicted)",
         )
         p.add_argument(
             "--closing-min-points",

@@ -145,8 +145,11 @@ class ExperimentConfig:
         opening: how far the hand opens for the approach: ``"full"`` (0.08 m, default; every method's
             grasp is executed fully open, and the network planners check collisions for the fully open
             hand, ``PlannerConfig.opening``) or ``"predicted"`` (each method's planned opening; the
-            network's width head, the antipodal baseline's measured width, + 5 mm). The antipodal
-            baseline checks its collisions at its measured opening either way.
+            network's width head, the antipodal baseline's measured width, + 5 mm) or ``"auto"`` (the
+            network planners open fully where the fully open hand is collision-free, else to the
+            predicted opening, ``PlannerConfig.opening="auto"``; the antipodal baseline as
+            ``"predicted"``). The antipodal baseline checks its collisions at its measured opening either
+            way.
         closing_min_points: the network planners' ``PlannerConfig.closing_min_points`` (reject grasps with
             fewer observed object points between the open fingers; 0: off).
         cell: simulated cell settings (its ``camera`` is overridden per trial; ``open_fully`` is set by
@@ -196,8 +199,8 @@ class ExperimentConfig:
             raise ValueError(f"closing_min_points: expected a non-negative integer, got {v!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed: expected a non-negative integer, got {self.seed!r}")
-        if self.opening not in ("full", "predicted"):
-            raise ValueError(f"opening: expected 'full' or 'predicted', got {self.opening!r}")
+        if self.opening not in ("full", "predicted", "auto"):
+            raise ValueError(f"opening: expected 'full', 'predicted' or 'auto', got {self.opening!r}")
         if not isinstance(self.cell, CellConfig):
             raise ValueError(f"cell: expected a CellConfig, got {type(self.cell).__name__}")
 
