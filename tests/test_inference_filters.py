@@ -315,3 +315,30 @@ def test_closing_filter_validates():
     with pytest.raises(ValueError, match="min_points"):
         closing_filter(T, [0.08], np.zeros((3, 3)), min_points=0)
     assert closing_filter(T, [0.08], np.zeros((0, 3))).tolist() == [False]
+
+
+def test_hull_hand_is_tighter_than_the_box_and_equals_mesh_containment():
+    hull = PANDA.parts(0.0, kind="collision")[0].convex_hull
+    T = np.eye(4)[None]
+    # inside the hand's bounding box near its upper edge, but outside the tapering hand itself
+    corner = np.array([[0.0, 0.028, 0.06]] * 3)
+    assert not hull.contains(corner).any()
+    tight = dict(approach_distance=0.0, margin=0.0)
+    assert collision_filter(T, [0.08], corner, **tight).tolist() == [False]
+    assert collision_filter(T, [0.08], corner, **tight, hand_model="hull").tolist() == [True]
+    # random points: hull counts (no margin, no approach) equal trimesh's containment in the hull plus the
+    # finger boxes
+    rng = np.random.default_rng(3)
+    pts = rng.uniform([-0.12, -0.05, -0.05], [0.12, 0.05, 0.13], size=(20000, 3))
+    counts = collision_counts(T, [0.05], pts, approach_distance=0.0, margin=0.0, hand_model="hull")
+    fingers = gripper_boxes(0.05)[1:]
+    in_fingers = np.zeros(len(pts), bool)
+    for lo, hi in fingers:
+        in_fingers |= np.all((pts >= lo) & (pts <= hi), axis=1)
+    assert counts[0] == int((hull.contains(pts) | in_fingers).sum())
+    # the approach sweep: a point 5 cm behind the hand's base is inside the swept hull only
+    behind = np.array([[0.0, 0.0, -0.07]] * 3)
+    assert collision_filter(T, [0.08], behind, approach_distance=0.0, hand_model="hull").tolist() == [True]
+    assert collision_filter(T, [0.08], behind, approach_distance=0.1, hand_model="hull").tolist() == [False]
+    with pytest.raises(ValueError, match="hand_model"):
+        collision_counts(T, [0.08], pts, hand_model="sphere")

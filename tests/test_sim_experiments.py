@@ -172,3 +172,8 @@ def test_opening_sets_the_trial_cell_and_the_planner():
     assert make_planner(METHODS["random_pcf"], closing_min_points=5).config.closing_min_points == 5
     with pytest.raises(ValueError, match="closing_min_points"):
         ExperimentConfig("table1", closing_min_points=-1)
+    hull = ExperimentConfig(**{**full.__dict__, "collision_hand": "hull"})
+    assert setup_id(hull) != setup_id(full)
+    assert make_planner(METHODS["random_pcf"], collision_hand="hull").config.collision_hand == "hull"
+    with pytest.raises(ValueError, match="collision_hand"):
+        ExperimentConfig("table1", collision_hand="sphere")

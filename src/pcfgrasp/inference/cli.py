@@ -162,6 +162,8 @@ def _add_planner_arguments(p: argparse.ArgumentParser) -> None:
     s.add_argument("--opening", choices=("full", "predicted", "auto"), default=d.opening,
                    help="commanded finger opening: full (0.08 m, default), predicted by the width head, or "
                         "auto (full where the open hand is collision-free, else predicted)")
+    s.add_argument("--collision-hand", choices=("box", "hull"), default=d.collision_hand,
+                   help=f"collision filter's hand body: box or convex hull (default {d.collision_hand})")
     s.add_argument("--closing-min-points", type=int, default=d.closing_min_points, metavar="N",
                    help="reject grasps with fewer than N observed object points between the open fingers "
                         f"(0: off; default {d.closing_min_points})")
@@ -194,6 +196,7 @@ def _planner_config(args: argparse.Namespace, collision: bool, **pre: Any) -> An
         opening=args.opening,
         collision=collision,
         closing_min_points=args.closing_min_points,
+        collision_hand=args.collision_hand,
         reachability=args.reachability,
         pregrasp_offset=args.pregrasp_offset,
     )

@@ -579,6 +579,28 @@ def gripper_boxes(
     return boxes
 
 
+HAND_MODELS = ("hull", "box")
+
+
+def _hand_halfspaces(approach_distance: float, gripper: PandaGripper) -> np.ndarray:
+    """(F, 4) unit outward facet planes ``[n, d]`` (inside: ``n . x + d <= 0``) of the hand body's convex
+    hull swept back along -z by ``approach_distance`` (the hull of the hull and its shifted copy)."""
+    key = (id(gripper), round(float(approach_distance), 9))
+    cached = _HULL_CACHE.get(key)
+    if cached is None or cached[0] is not gripper:
+        from scipy.spatial import ConvexHull
+
+        hand = gripper.parts(0.0, kind="collision")[0]
+        v = np.asarray(hand.convex_hull.vertices, dtype=np.float64)
+        if approach_distance > 0:
+            v = np.concatenate([v, v - [0.0, 0.0, approach_distance]])
+        cached = _HULL_CACHE[key] = (gripper, ConvexHull(v).equations)
+    return cached[1]
+
+
+_HULL_CACHE: dict[tuple[int, float], tuple[PandaGripper, np.ndarray]] = {}
+
+
 def collision_counts(
     poses: object,
     openings: object,
@@ -586,16 +608,23 @@ def collision_counts(
     approach_distance: float = 0.1,
     margin: float = 0.002,
     gripper: PandaGripper = PANDA,
+    hand_model: str = "box",
 ) -> np.ndarray:
-    """(M,) number of scene points inside each grasp's gripper boxes (see :func:`gripper_boxes`).
+    """(M,) number of scene points inside each grasp's open gripper or its straight approach path.
+
+    The fingers are boxes (:func:`gripper_boxes`). The hand body is, with ``hand_model="box"``, the box of
+    :func:`gripper_boxes` (the bounds of PyBullet's hand collision mesh) or, with ``"hull"``, that mesh's
+    convex hull (about 60 % of the box's volume: the hand narrows from y +-0.031 at its base to +-0.016 at
+    the finger mounts), in both cases swept back along the approach and grown by ``margin``.
 
     Args:
         poses: (M, 4, 4) gripper poses in a frame F (e.g. the camera frame).
         openings: (M,) finger openings in metres (clipped into [0, 0.08]).
         scene_points: (P, 3) observed scene points in F, metres.
         approach_distance: straight approach length in metres.
-        margin: box clearance in metres.
+        margin: clearance in metres.
         gripper: the hand model.
+        hand_model: ``"box"`` or ``"hull"`` (see above).
     """
     poses = check_poses(poses)
     m = len(poses)
@@ -611,9 +640,12 @@ def collision_counts(
     for name, v in (("approach_distance", approach_distance), ("margin", margin)):
         if not math.isfinite(v) or v < 0:
             raise ValueError(f"{name}: expected a non-negative distance in metres, got {v}")
+    if hand_model not in HAND_MODELS:
+        raise ValueError(f"hand_model: expected one of {', '.join(HAND_MODELS)}, got {hand_model!r}")
     counts = np.zeros(m, dtype=np.int64)
     if m == 0 or len(pts) == 0:
         return counts
+    planes = _hand_halfspaces(approach_distance, gripper) if hand_model == "hull" else None
     tree = cKDTree(pts)
     for i in range(m):
         boxes = gripper_boxes(op[i], approach_distance, margin, gripper)
@@ -625,8 +657,13 @@ def collision_counts(
         if not cand:
             continue
         local = (pts[cand] - t) @ R
-        inside = np.zeros(len(cand), dtype=bool)
-        for b in boxes:
+        if planes is None:
+            inside = np.zeros(len(cand), dtype=bool)
+            parts = boxes
+        else:
+            inside = np.all(local @ planes[:, :3].T + planes[:, 3] <= margin, axis=1)
+            parts = boxes[1:]
+        for b in parts:
             inside |= np.all((local >= b[0]) & (local <= b[1]), axis=1)
         counts[i] = int(inside.sum())
     return counts
@@ -640,28 +677,30 @@ def collision_filter(
     margin: float = 0.002,
     min_points: int = 3,
     gripper: PandaGripper = PANDA,
+    hand_model: str = "box",
 ) -> np.ndarray:
     """Which grasps are free of the observed scene (beyond the paper).
 
-    A grasp collides when at least ``min_points`` scene points lie inside the open gripper's boxes or
-    their straight approach path (:func:`gripper_boxes`; ``min_points`` > 1 tolerates isolated depth
-    noise). Points between the fingers (the object being grasped) never count.
+    A grasp collides when at least ``min_points`` scene points lie inside the open gripper or its
+    straight approach path (:func:`collision_counts`; ``min_points`` > 1 tolerates isolated depth noise).
+    Points between the fingers (the object being grasped) never count.
 
     Args:
         poses: (M, 4, 4) gripper poses in a frame F.
         openings: (M,) finger openings in metres (e.g. ``opening_from_width(width)``).
         scene_points: (P, 3) observed scene cloud in F (the whole depth image, not just the object).
         approach_distance: straight approach length in metres (the pre-grasp offset).
-        margin: box clearance in metres.
+        margin: clearance in metres.
         min_points: points that make a collision (>= 1).
         gripper: the hand model.
+        hand_model: the hand body as ``"box"`` or its convex ``"hull"`` (:func:`collision_counts`).
 
     Returns:
         (M,) bool, True where collision-free.
     """
     if isinstance(min_points, bool) or not isinstance(min_points, (int, np.integer)) or min_points < 1:
         raise ValueError(f"min_points: expected a positive integer, got {min_points!r}")
-    counts = collision_counts(poses, openings, scene_points, approach_distance, margin, gripper)
+    counts = collision_counts(poses, openings, scene_points, approach_distance, margin, gripper, hand_model)
     return counts < min_points
 
 

@@ -58,6 +58,7 @@ from pcfgrasp.camera import Intrinsics
 from pcfgrasp.errors import PcfgraspError
 from pcfgrasp.geometry import MAX_OPENING
 from pcfgrasp.inference.filters import (
+    HAND_MODELS,
     check_rigid,
     closing_filter,
     collision_filter,
@@ -181,6 +182,9 @@ class PlannerConfig:
         collision_margin: clearance added around the hand boxes, metres.
         collision_min_points: scene points that make a collision (tolerates isolated depth noise).
         collision_max_points: the scene cloud is reduced to a random subset of this many points first.
+        collision_hand: the collision filter's hand body: ``"box"`` (the bounds of the hand's collision
+            mesh) or ``"hull"`` (its convex hull, about 60 % of the box's volume;
+            :func:`~pcfgrasp.inference.filters.collision_counts`).
         closing_min_points: reject grasps with fewer than this many observed object points between the
             open fingers at the commanded opening (:func:`~pcfgrasp.inference.filters.closing_filter`: the
             hand would close on nothing); 0 turns the check off. Not in the paper.
@@ -208,6 +212,7 @@ class PlannerConfig:
     collision_margin: float = 0.002
     collision_min_points: int = 3
     collision_max_points: int = 20_000
+    collision_hand: str = "box"
     closing_min_points: int = 0
     reachability: bool = False
     pregrasp_offset: float = 0.1
@@ -254,6 +259,10 @@ class PlannerConfig:
             )
         _check_pos_int(self.collision_min_points, "collision_min_points")
         _check_pos_int(self.collision_max_points, "collision_max_points")
+        if self.collision_hand not in HAND_MODELS:
+            raise ValueError(
+                f"collision_hand: expected one of {', '.join(HAND_MODELS)}, got {self.collision_hand!r}"
+            )
         _check_pos_int(self.closing_min_points, "closing_min_points", allow_zero=True)
         _check_pos_int(self.max_filter_checks, "max_filter_checks")
         _check_pos_int(self.seed, "seed", allow_zero=True)
@@ -925,7 +934,8 @@ class GraspPlanner:
                     if free.any():
                         sub = todo[free]
                         passed = collision_filter(poses[sub], op[sub], scene, cfg.collision_approach,
-                                                  cfg.collision_margin, cfg.collision_min_points)
+                                                  cfg.collision_margin, cfg.collision_min_points,
+                                                  hand_model=cfg.collision_hand)
                         if auto and j == len(openings) - 1 and commanded is not None:
                             # "auto": where the fully open hand collides, open to the predicted opening
                             commanded[sub[~passed]] = openings[0][sub[~passed]]

@@ -58,6 +58,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             help="network planners reject grasps with fewer than N observed object points between the "
             "open fingers (0: off, default)",
         )
+        p.add_argument(
+            "--collision-hand",
+            choices=("box", "hull"),
+            default="box",
+            help="the network planners' collision filter hand body: box or convex hull",
+        )
         p.add_argument("--weights-dir", default=None, help="folder with <name>_grasp.safetensors weights")
         p.set_defaults(func=_run, experiment=name)
     m = sub.add_parser("methods", help="list the methods and whether their weights are installed")
@@ -85,6 +91,7 @@ def _run(args: argparse.Namespace) -> int:
         collision_filter=not args.no_collision_filter,
         opening=args.opening,
         closing_min_points=args.closing_min_points,
+        collision_hand=args.collision_hand,
         cell=CellConfig(noise=args.noise),
         weights_dir=args.weights_dir,
     )

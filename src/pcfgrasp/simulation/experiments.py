@@ -152,6 +152,7 @@ class ExperimentConfig:
             way.
         closing_min_points: the network planners' ``PlannerConfig.closing_min_points`` (reject grasps with
             fewer observed object points between the open fingers; 0: off).
+        collision_hand: the network planners' ``PlannerConfig.collision_hand`` (``"box"`` or ``"hull"``).
         cell: simulated cell settings (its ``camera`` is overridden per trial; ``open_fully`` is set by
             ``opening="full"``).
         weights_dir: folder of the weights (default: the package's).
@@ -169,6 +170,7 @@ class ExperimentConfig:
     max_grasps: int = 20
     opening: str = "full"
     closing_min_points: int = 0
+    collision_hand: str = "box"
     cell: CellConfig = field(default_factory=CellConfig)
     weights_dir: str | None = None
 
@@ -194,6 +196,8 @@ class ExperimentConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"{name}: expected a positive integer, got {v!r}")
+        if self.collision_hand not in ("box", "hull"):
+            raise ValueError(f"collision_hand: expected 'box' or 'hull', got {self.collision_hand!r}")
         v = self.closing_min_points
         if isinstance(v, bool) or not isinstance(v, int) or v < 0:
             raise ValueError(f"closing_min_points: expected a non-negative integer, got {v!r}")
@@ -232,16 +236,17 @@ def make_planner(
     collision: bool = True,
     opening: str = "full",
     closing_min_points: int = 0,
+    collision_hand: str = "box",
 ) -> Any:
     """The planner of a method (cached per process): an object with ``plan(depth=, K=, segmap=, ...)``.
 
-    ``opening`` and ``closing_min_points`` are the network planners' ``PlannerConfig`` fields (the
-    antipodal baseline ignores them).
+    ``opening``, ``closing_min_points`` and ``collision_hand`` are the network planners' ``PlannerConfig``
+    fields (the antipodal baseline ignores them).
 
     Raises:
         pcfgrasp.inference.WeightsNotFoundError: a network method whose weights are not installed.
     """
-    key = (spec.name, weights_dir, collision, opening, closing_min_points)
+    key = (spec.name, weights_dir, collision, opening, closing_min_points, collision_hand)
     if key in _PLANNERS:
         return _PLANNERS[key]
     if spec.kind == "antipodal":
@@ -258,6 +263,7 @@ def make_planner(
             collision=collision,
             opening=opening,
             closing_min_points=closing_min_points,
+            collision_hand=collision_hand,
         )
         if spec.kind == "random":
             planner = GraspPlanner.random_init("compact", spec.weights, seed=0, config=cfg)
@@ -303,8 +309,9 @@ def method_fingerprint(name: str, weights_dir: str | None = None) -> str:
 
 def setup_id(config: ExperimentConfig) -> str:
     """A short id (12 hex digits) of the settings that change a trial's outcome besides its key and the
-    method's weights: the seed, the collision filter, ``max_grasps``, the opening, the closing filter (only
-    when on, so that the ids of earlier runs stay valid) and the cell (except the camera placement, which
+    method's weights: the seed, the collision filter, ``max_grasps``, the opening, the closing filter and
+    the collision filter's hand model (these two only when not the original, so that the ids of earlier
+    runs stay valid) and the cell (except the camera placement, which
     is part of the key). Experiments that differ only in their lists (methods, categories, trials, cameras,
     scenarios) or worker count share it, and so share trials."""
     d = config.to_dict()
@@ -314,6 +321,8 @@ def setup_id(config: ExperimentConfig) -> str:
             "opening": d["opening"], "cell": cell}
     if d.get("closing_min_points"):
         keep["closing_min_points"] = d["closing_min_points"]
+    if d.get("collision_hand", "box") != "box":
+        keep["collision_hand"] = d["collision_hand"]
     return hashlib.sha256(json.dumps(_jsonable(keep), sort_keys=True).encode()).hexdigest()[:12]
 
 
@@ -365,7 +374,8 @@ def run_trial(
             cell.settle()
             obs = cell.observe(seed=seed)
             planner = make_planner(
-                spec, config.weights_dir, config.collision_filter, config.opening, config.closing_min_points
+                spec, config.weights_dir, config.collision_filter, config.opening, config.closing_min_points,
+                config.collision_hand,
             )
             t1 = time.perf_counter()
             res, err = _plan(planner, obs, oid, config.max_grasps)
@@ -444,7 +454,8 @@ def run_clutter_round(
     seed = trial_seed(config.seed, "clutter", scenario, round_index)
     spec = METHODS[method]
     planner = make_planner(
-        spec, config.weights_dir, config.collision_filter, config.opening, config.closing_min_points
+        spec, config.weights_dir, config.collision_filter, config.opening, config.closing_min_points,
+        config.collision_hand,
     )
     t0 = time.perf_counter()
     with RobotCell(config.trial_cell("opposite"), seed=seed) as cell:
