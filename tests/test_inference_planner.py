@@ -244,6 +244,18 @@ def test_lazy_select_replaces_rejected_grasps() -> None:
     idx2, n2 = lazy_select(scores, contacts, 10, odd_only, max_checks=12)
     assert n2 <= 12 and np.all(idx2 % 2 == 1) and len(idx2) <= 10
     assert np.array_equal(lazy_select(scores, contacts, 10)[0], select_grasps(scores, contacts, 10))
+    # a grasp that passed early is kept when the budget runs out, even if it left the last selection
+    # (found by a random search; the earlier code returned nothing here)
+    few = np.array([143, 176, 187])
+    checked: set[int] = set()
+
+    def only_few(idx: np.ndarray) -> np.ndarray:
+        checked.update(idx.tolist())
+        return np.isin(idx, few)
+
+    idx3, n3 = lazy_select(scores, contacts, 5, only_few, max_checks=38, threshold=0.0)
+    assert n3 == 38 and 143 in checked
+    assert set(idx3.tolist()) == {int(f) for f in few if f in checked}
 
 
 def test_predicted_opening_follows_the_width_head(planner, scene, depth_result) -> None:
@@ -286,6 +298,33 @@ def test_auto_opening_opens_fully_only_where_that_is_free(planner, scene) -> Non
     assert not collision_filter(auto.poses[narrow], np.full(narrow.sum(), 0.08), pts).any()
     # without the collision filter there is nothing to fall back from
     assert np.allclose(planner.with_config(opening="auto").plan(pts).openings, 0.08)
+
+
+def test_depth_search_moves_grasps_to_the_deepest_free_offset(planner, scene) -> None:
+    from pcfgrasp.geometry import GRIPPER_DEPTH
+
+    pts = object_points_from_depth(scene.depth, scene.K, scene.mask)
+    kw = dict(collision=True, max_grasps=10, max_filter_checks=128, opening="predicted")
+    r = planner.with_config(depth_search=0.02, **kw).plan(pts)
+    assert r.info["n_deepened"] <= r.info["n_checked"]
+    opening = r.openings
+    assert collision_filter(r.poses, opening, pts).all()
+    # the network's pose puts the contact on the pad line: the shift is what lies beyond it
+    b, a, t = r.poses[:, :3, 0], r.poses[:, :3, 2], r.poses[:, :3, 3]
+    shift = np.einsum("ij,ij->i", t - r.contacts - 0.5 * r.widths[:, None] * b, a) + GRIPPER_DEPTH
+    steps = shift / 0.005
+    assert np.allclose(steps, np.round(steps), atol=1e-3)
+    assert (shift > -1e-5).all() and (shift < 0.02 + 1e-5).all()
+    deeper = r.poses.copy()
+    deeper[:, :3, 3] += 0.005 * a
+    below_max = shift < 0.02 - 1e-5
+    assert not collision_filter(deeper[below_max], opening[below_max], pts).any()  # one step more collides
+    assert r.info["n_deepened"] >= int((shift > 1e-5).sum())
+    # off: the network's poses
+    r0 = planner.with_config(**kw).plan(pts)
+    assert r0.info["n_deepened"] == 0
+    with pytest.raises(ValueError, match="depth_step"):
+        PlannerConfig(depth_step=0.0)
 
 
 def test_closing_filter_keeps_grasps_that_close_on_the_object(planner, scene) -> None:

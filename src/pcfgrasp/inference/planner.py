@@ -1021,7 +1021,7 @@ def lazy_select(
 
     ``check`` is called only on selected grasps it has not seen; the ones it rejects are removed and the
     selection is re-run over the rest, until every selected grasp has passed, no candidate is left, or
-    ``max_checks`` grasps have been checked (then only the grasps that passed are kept).
+    ``max_checks`` grasps have been checked (then the selection is re-run over the grasps that passed).
 
     Args:
         scores: (M,) final scores.
@@ -1058,7 +1058,13 @@ def lazy_select(
             break
         budget = max_checks - n_checked
         if budget <= 0:
-            chosen = chosen[passed[chosen]]  # out of checks: keep only verified grasps
+            # out of checks: the spread-out top-k over the verified grasps (those that passed in earlier
+            # rounds may have dropped out of the last selection)
+            verified = np.flatnonzero(passed)
+            chosen = verified[
+                select_grasps(scores[verified], np.asarray(contacts)[verified], k, threshold, min_distance,
+                              max_spread, fill_threshold)
+            ] if len(verified) else verified.astype(np.int64)
             break
         todo = todo[:budget]
         n_checked += len(todo)
