@@ -300,33 +300,6 @@ def test_auto_opening_opens_fully_only_where_that_is_free(planner, scene) -> Non
     assert np.allclose(planner.with_config(opening="auto").plan(pts).openings, 0.08)
 
 
-def test_depth_search_moves_grasps_to_the_deepest_free_offset(planner, scene) -> None:
-    from pcfgrasp.geometry import GRIPPER_DEPTH
-
-    pts = object_points_from_depth(scene.depth, scene.K, scene.mask)
-    kw = dict(collision=True, max_grasps=10, max_filter_checks=128, opening="predicted")
-    r = planner.with_config(depth_search=0.02, **kw).plan(pts)
-    assert r.info["n_deepened"] <= r.info["n_checked"]
-    opening = r.openings
-    assert collision_filter(r.poses, opening, pts).all()
-    # the network's pose puts the contact on the pad line: the shift is what lies beyond it
-    b, a, t = r.poses[:, :3, 0], r.poses[:, :3, 2], r.poses[:, :3, 3]
-    shift = np.einsum("ij,ij->i", t - r.contacts - 0.5 * r.widths[:, None] * b, a) + GRIPPER_DEPTH
-    steps = shift / 0.005
-    assert np.allclose(steps, np.round(steps), atol=1e-3)
-    assert (shift > -1e-5).all() and (shift < 0.02 + 1e-5).all()
-    deeper = r.poses.copy()
-    deeper[:, :3, 3] += 0.005 * a
-    below_max = shift < 0.02 - 1e-5
-    assert not collision_filter(deeper[below_max], opening[below_max], pts).any()  # one step more collides
-    assert r.info["n_deepened"] >= int((shift > 1e-5).sum())
-    # off: the network's poses
-    r0 = planner.with_config(**kw).plan(pts)
-    assert r0.info["n_deepened"] == 0
-    with pytest.raises(ValueError, match="depth_step"):
-        PlannerConfig(depth_step=0.0)
-
-
 def test_closing_filter_keeps_grasps_that_close_on_the_object(planner, scene) -> None:
     pts = object_points_from_depth(scene.depth, scene.K, scene.mask)
     p = planner.with_config(closing_min_points=5, max_grasps=10, max_filter_checks=64)

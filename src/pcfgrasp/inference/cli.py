@@ -164,9 +164,6 @@ def _add_planner_arguments(p: argparse.ArgumentParser) -> None:
                         "auto (full where the open hand is collision-free, else predicted)")
     s.add_argument("--collision-hand", choices=("box", "hull"), default=d.collision_hand,
                    help=f"collision filter's hand body: box or convex hull (default {d.collision_hand})")
-    s.add_argument("--depth-search", type=float, default=d.depth_search, metavar="M",
-                   help="with --collision: move each grasp up to M metres deeper along its approach while "
-                        f"the hand stays collision-free (default {d.depth_search})")
     s.add_argument("--closing-min-points", type=int, default=d.closing_min_points, metavar="N",
                    help="reject grasps with fewer than N observed object points between the open fingers "
                         f"(0: off; default {d.closing_min_points})")
@@ -200,7 +197,6 @@ def _planner_config(args: argparse.Namespace, collision: bool, **pre: Any) -> An
         collision=collision,
         closing_min_points=args.closing_min_points,
         collision_hand=args.collision_hand,
-        depth_search=args.depth_search,
         reachability=args.reachability,
         pregrasp_offset=args.pregrasp_offset,
     )

@@ -185,11 +185,6 @@ class PlannerConfig:
         collision_hand: the collision filter's hand body: ``"box"`` (the bounds of the hand's collision
             mesh) or ``"hull"`` (its convex hull, about 60 % of the box's volume;
             :func:`~pcfgrasp.inference.filters.collision_counts`).
-        depth_search: with the collision filter, move each checked grasp up to this far (metres) further
-            along its approach, to the deepest offset (in ``depth_step`` steps, the network's pose last) at
-            which the hand is still collision-free; 0 (default) keeps the network's poses. Not in the paper:
-            the networks' grasps often hold only the top centimetres of an object.
-        depth_step: step of the depth search, metres.
         closing_min_points: reject grasps with fewer than this many observed object points between the
             open fingers at the commanded opening (:func:`~pcfgrasp.inference.filters.closing_filter`: the
             hand would close on nothing); 0 turns the check off. Not in the paper.
@@ -218,8 +213,6 @@ class PlannerConfig:
     collision_min_points: int = 3
     collision_max_points: int = 20_000
     collision_hand: str = "box"
-    depth_search: float = 0.0
-    depth_step: float = 0.005
     closing_min_points: int = 0
     reachability: bool = False
     pregrasp_offset: float = 0.1
@@ -271,15 +264,6 @@ class PlannerConfig:
                 f"collision_hand: expected one of {', '.join(HAND_MODELS)}, got {self.collision_hand!r}"
             )
         _check_pos_int(self.closing_min_points, "closing_min_points", allow_zero=True)
-        object.__setattr__(
-            self, "depth_search",
-            _check_float(self.depth_search, "depth_search", 0.0, "a non-negative distance in metres"),
-        )
-        object.__setattr__(
-            self, "depth_step", _check_float(self.depth_step, "depth_step", 0.0, "a step in metres")
-        )
-        if self.depth_step <= 0:
-            raise ValueError(f"depth_step: expected a positive step in metres, got {self.depth_step!r}")
         _check_pos_int(self.max_filter_checks, "max_filter_checks")
         _check_pos_int(self.seed, "seed", allow_zero=True)
 
@@ -934,32 +918,9 @@ class GraspPlanner:
         """
         cfg = self.config
         joints = np.zeros((len(final), 7)) if cfg.reachability else None
-        counts = {"n_collisions": 0, "n_unreachable": 0, "n_empty": 0, "n_deepened": 0}
+        counts = {"n_collisions": 0, "n_unreachable": 0, "n_empty": 0}
         closing = cfg.closing_min_points > 0 and obj is not None and commanded is not None
         auto = cfg.opening == "auto"
-
-        step = cfg.depth_step
-        shifts = np.arange(round(cfg.depth_search / step), -1, -1) * step if cfg.depth_search > 0 else [0.0]
-
-        def free_at(sub: np.ndarray, shift: float) -> tuple[np.ndarray, np.ndarray]:
-            """Collision-free at every checked opening with the hand ``shift`` m further along its approach;
-            and, for ``"auto"``, which of them only at the predicted opening."""
-            P = poses[sub].copy()
-            P[:, :3, 3] += shift * P[:, :3, 2]
-            free = np.ones(len(sub), dtype=bool)
-            fallback = np.zeros(len(sub), dtype=bool)
-            for j, op in enumerate(openings):
-                if free.any():
-                    idx = np.flatnonzero(free)
-                    passed = collision_filter(P[idx], op[sub[idx]], scene, cfg.collision_approach,
-                                              cfg.collision_margin, cfg.collision_min_points,
-                                              hand_model=cfg.collision_hand)
-                    if auto and j == len(openings) - 1:
-                        # "auto": where the fully open hand collides, open to the predicted opening
-                        fallback[idx[~passed]] = True
-                        passed[:] = True
-                    free[idx] = passed
-            return free, fallback
 
         def check(todo: np.ndarray) -> np.ndarray:
             ok = np.ones(len(todo), dtype=bool)
@@ -968,24 +929,18 @@ class GraspPlanner:
                 ok = closing_filter(poses[todo], commanded[todo], obj, cfg.closing_min_points)
                 counts["n_empty"] += int((~ok).sum())
             if cfg.collision and scene is not None and len(scene) and ok.any():
-                free = np.zeros(len(todo), dtype=bool)
-                remaining = ok.copy()
-                for shift in shifts:  # deepest first; the last shift is 0 (the network's pose)
-                    if not remaining.any():
-                        break
-                    idx = np.flatnonzero(remaining)
-                    passed, fallback = free_at(todo[idx], float(shift))
-                    hit = todo[idx[passed]]
-                    free[idx[passed]] = True
-                    remaining[idx[passed]] = False
-                    if shift > 0 and len(hit):
-                        poses[hit, :3, 3] += shift * poses[hit, :3, 2]
-                        if poses_robot is not None:
-                            poses_robot[hit, :3, 3] += shift * poses_robot[hit, :3, 2]
-                        counts["n_deepened"] += len(hit)
-                    if auto and commanded is not None:
-                        narrow = todo[idx[passed & fallback]]
-                        commanded[narrow] = openings[0][narrow]
+                free = ok.copy()
+                for j, op in enumerate(openings):
+                    if free.any():
+                        sub = todo[free]
+                        passed = collision_filter(poses[sub], op[sub], scene, cfg.collision_approach,
+                                                  cfg.collision_margin, cfg.collision_min_points,
+                                                  hand_model=cfg.collision_hand)
+                        if auto and j == len(openings) - 1 and commanded is not None:
+                            # "auto": where the fully open hand collides, open to the predicted opening
+                            commanded[sub[~passed]] = openings[0][sub[~passed]]
+                            passed[:] = True
+                        free[free] = passed
                 counts["n_collisions"] += int((ok & ~free).sum())
                 ok &= free
             if cfg.reachability and ok.any():

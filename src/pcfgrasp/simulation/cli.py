@@ -64,14 +64,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             default="box",
             help="the network planners' collision filter hand body: box or convex hull",
         )
-        p.add_argument(
-            "--depth-search",
-            type=float,
-            default=0.0,
-            metavar="M",
-            help="network planners move each grasp up to M metres deeper along its approach while the hand "
-            "stays collision-free (0: off, default)",
-        )
         p.add_argument("--weights-dir", default=None, help="folder with <name>_grasp.safetensors weights")
         p.set_defaults(func=_run, experiment=name)
     m = sub.add_parser("methods", help="list the methods and whether their weights are installed")
@@ -100,7 +92,6 @@ def _run(args: argparse.Namespace) -> int:
         opening=args.opening,
         closing_min_points=args.closing_min_points,
         collision_hand=args.collision_hand,
-        depth_search=args.depth_search,
         cell=CellConfig(noise=args.noise),
         weights_dir=args.weights_dir,
     )

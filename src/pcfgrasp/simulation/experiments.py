@@ -153,7 +153,6 @@ class ExperimentConfig:
         closing_min_points: the network planners' ``PlannerConfig.closing_min_points`` (reject grasps with
             fewer observed object points between the open fingers; 0: off).
         collision_hand: the network planners' ``PlannerConfig.collision_hand`` (``"box"`` or ``"hull"``).
-        depth_search: the network planners' ``PlannerConfig.depth_search`` (metres; 0: off).
         cell: simulated cell settings (its ``camera`` is overridden per trial; ``open_fully`` is set by
             ``opening="full"``).
         weights_dir: folder of the weights (default: the package's).
@@ -172,7 +171,6 @@ class ExperimentConfig:
     opening: str = "full"
     closing_min_points: int = 0
     collision_hand: str = "box"
-    depth_search: float = 0.0
     cell: CellConfig = field(default_factory=CellConfig)
     weights_dir: str | None = None
 
@@ -200,8 +198,6 @@ class ExperimentConfig:
                 raise ValueError(f"{name}: expected a positive integer, got {v!r}")
         if self.collision_hand not in ("box", "hull"):
             raise ValueError(f"collision_hand: expected 'box' or 'hull', got {self.collision_hand!r}")
-        if not (isinstance(self.depth_search, int | float) and 0 <= self.depth_search <= 0.1):
-            raise ValueError(f"depth_search: expected metres in [0, 0.1], got {self.depth_search!r}")
         v = self.closing_min_points
         if isinstance(v, bool) or not isinstance(v, int) or v < 0:
             raise ValueError(f"closing_min_points: expected a non-negative integer, got {v!r}")
@@ -241,17 +237,16 @@ def make_planner(
     opening: str = "full",
     closing_min_points: int = 0,
     collision_hand: str = "box",
-    depth_search: float = 0.0,
 ) -> Any:
     """The planner of a method (cached per process): an object with ``plan(depth=, K=, segmap=, ...)``.
 
-    ``opening``, ``closing_min_points``, ``collision_hand`` and ``depth_search`` are the network planners'
-    ``PlannerConfig`` fields (the antipodal baseline ignores them).
+    ``opening``, ``closing_min_points`` and ``collision_hand`` are the network planners' ``PlannerConfig``
+    fields (the antipodal baseline ignores them).
 
     Raises:
         pcfgrasp.inference.WeightsNotFoundError: a network method whose weights are not installed.
     """
-    key = (spec.name, weights_dir, collision, opening, closing_min_points, collision_hand, depth_search)
+    key = (spec.name, weights_dir, collision, opening, closing_min_points, collision_hand)
     if key in _PLANNERS:
         return _PLANNERS[key]
     if spec.kind == "antipodal":
@@ -269,7 +264,6 @@ def make_planner(
             opening=opening,
             closing_min_points=closing_min_points,
             collision_hand=collision_hand,
-            depth_search=depth_search,
         )
         if spec.kind == "random":
             planner = GraspPlanner.random_init("compact", spec.weights, seed=0, config=cfg)
@@ -315,11 +309,11 @@ def method_fingerprint(name: str, weights_dir: str | None = None) -> str:
 
 def setup_id(config: ExperimentConfig) -> str:
     """A short id (12 hex digits) of the settings that change a trial's outcome besides its key and the
-    method's weights: the seed, the collision filter, ``max_grasps``, the opening, the closing filter, the
-    collision filter's hand model, the depth search (these three only when not their defaults, so that the
-    ids of earlier runs stay valid) and the cell (except the camera placement, which is part of the key).
-    Experiments that differ only in their lists (methods, categories, trials, cameras, scenarios) or worker
-    count share it, and so share trials."""
+    method's weights: the seed, the collision filter, ``max_grasps``, the opening, the closing filter and
+    the collision filter's hand model (these two only when not the original, so that the ids of earlier
+    runs stay valid) and the cell (except the camera placement, which
+    is part of the key). Experiments that differ only in their lists (methods, categories, trials, cameras,
+    scenarios) or worker count share it, and so share trials."""
     d = config.to_dict()
     cell = dict(d["cell"])
     cell.pop("camera", None)
@@ -329,8 +323,6 @@ def setup_id(config: ExperimentConfig) -> str:
         keep["closing_min_points"] = d["closing_min_points"]
     if d.get("collision_hand", "box") != "box":
         keep["collision_hand"] = d["collision_hand"]
-    if d.get("depth_search"):
-        keep["depth_search"] = d["depth_search"]
     return hashlib.sha256(json.dumps(_jsonable(keep), sort_keys=True).encode()).hexdigest()[:12]
 
 
@@ -383,7 +375,7 @@ def run_trial(
             obs = cell.observe(seed=seed)
             planner = make_planner(
                 spec, config.weights_dir, config.collision_filter, config.opening, config.closing_min_points,
-                config.collision_hand, config.depth_search,
+                config.collision_hand,
             )
             t1 = time.perf_counter()
             res, err = _plan(planner, obs, oid, config.max_grasps)
@@ -463,7 +455,7 @@ def run_clutter_round(
     spec = METHODS[method]
     planner = make_planner(
         spec, config.weights_dir, config.collision_filter, config.opening, config.closing_min_points,
-        config.collision_hand, config.depth_search,
+        config.collision_hand,
     )
     t0 = time.perf_counter()
     with RobotCell(config.trial_cell("opposite"), seed=seed) as cell:
