@@ -195,3 +195,18 @@ def test_cli_evaluates_checkpoints_and_writes_json_and_charts(data, net, tmp_pat
         assert (out / name).read_bytes()[:4] == b"\x89PNG"
     assert main(["train", "evaluate", str(ckpt), "--data", str(data), "--split", "nosuch"]) == 2
     assert "nosuch" in capsys.readouterr().err
+
+
+def test_a_shipped_weights_name_wins_over_a_folder_of_that_name(net, tmp_path, monkeypatch) -> None:
+    from pcfgrasp.inference.planner import pretrained_paths
+    from pcfgrasp.training.cli import _load_grasp_network
+
+    if not pretrained_paths("default")["grasp"].is_file():
+        pytest.skip("no shipped weights installed")
+    save_model(net, tmp_path / "default")
+    monkeypatch.chdir(tmp_path)
+    with one_thread():
+        shipped = _load_grasp_network("default", "cpu", None)
+        folder = _load_grasp_network("./default", "cpu", None)
+    assert shipped.config.num_points == 1024
+    assert folder.config.num_points == net.config.num_points != 1024

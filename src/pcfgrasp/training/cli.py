@@ -111,8 +111,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="precision and coverage of grasp networks per category on a data split (JSON, PNG)",
         description="Evaluate trained grasp networks on a split of a generated data set, per object "
         "category and for the unseen / seen groups (pcfgrasp.training.evaluate). WEIGHTS are shipped "
-        "weights names (default, compact_pointnet, ...), run directories or checkpoints, optionally "
-        "as LABEL=WEIGHTS.",
+        "weights names (default, compact_pointnet, ...; a shipped name wins over a folder of the same "
+        "name, write ./NAME for the folder), run directories or checkpoints, optionally as LABEL=WEIGHTS.",
     )
     v.add_argument("weights", metavar="WEIGHTS", nargs="+", help="[LABEL=]name, run directory or checkpoint")
     v.add_argument("--data", metavar="DIR", required=True, help="data directory with <split>/ shards")
@@ -237,11 +237,13 @@ def _load_grasp_network(spec: str, device: str, completion: str | None) -> Any:
     """A prepared grasp network from a shipped weights name, a run directory or a checkpoint."""
     from pathlib import Path
 
-    from pcfgrasp.inference.planner import GraspPlanner
+    from pcfgrasp.inference.planner import GraspPlanner, pretrained_paths
     from pcfgrasp.models import GraspNet, load_model, prepare_for_inference
     from pcfgrasp.training.checkpoint import resolve_model_checkpoint
 
-    if not Path(spec).expanduser().exists():
+    plain = bool(spec) and not any(c in spec for c in "/\\") and not spec.startswith((".", "~"))
+    if (plain and pretrained_paths(spec)["grasp"].is_file()) or not Path(spec).expanduser().exists():
+        # a shipped weights name wins over a folder of the same name (write ./NAME for that folder)
         return GraspPlanner.from_pretrained(spec, device=device).network
     path = resolve_model_checkpoint(Path(spec).expanduser())
     model = load_model(path, completion_checkpoint=completion)
