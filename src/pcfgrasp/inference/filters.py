@@ -601,6 +601,22 @@ def _hand_halfspaces(approach_distance: float, gripper: PandaGripper) -> np.ndar
 _HULL_CACHE: dict[tuple[int, float], tuple[PandaGripper, np.ndarray]] = {}
 
 
+def _grasp_inputs(
+    poses: object, openings: object, points: object, name: str, gripper: PandaGripper
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Validated ``(poses (M, 4, 4), openings (M,) clipped into [0, max_opening], points (P, 3))``."""
+    poses = check_poses(poses)
+    op = _check_vector(openings, "openings", len(poses))
+    if (op < -1e-9).any():
+        raise ValueError("openings: expected non-negative openings in metres")
+    pts = _as_numpy(points, name)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise ValueError(f"{name}: expected shape (P, 3), got {pts.shape}")
+    if not np.isfinite(pts).all():
+        raise ValueError(f"{name}: contains NaN or inf")
+    return poses, np.clip(op, 0.0, gripper.max_opening), pts
+
+
 def collision_counts(
     poses: object,
     openings: object,
@@ -626,17 +642,8 @@ def collision_counts(
         gripper: the hand model.
         hand_model: ``"box"`` or ``"hull"`` (see above).
     """
-    poses = check_poses(poses)
+    poses, op, pts = _grasp_inputs(poses, openings, scene_points, "scene_points", gripper)
     m = len(poses)
-    op = _check_vector(openings, "openings", m)
-    if (op < -1e-9).any():
-        raise ValueError("openings: expected non-negative openings in metres")
-    op = np.clip(op, 0.0, gripper.max_opening)
-    pts = _as_numpy(scene_points, "scene_points")
-    if pts.ndim != 2 or pts.shape[1] != 3:
-        raise ValueError(f"scene_points: expected shape (P, 3), got {pts.shape}")
-    if not np.isfinite(pts).all():
-        raise ValueError("scene_points: contains NaN or inf")
     for name, v in (("approach_distance", approach_distance), ("margin", margin)):
         if not math.isfinite(v) or v < 0:
             raise ValueError(f"{name}: expected a non-negative distance in metres, got {v}")
@@ -726,17 +733,8 @@ def closing_region_counts(
         points: (P, 3) points in F (the observed object), metres.
         gripper: the hand model.
     """
-    poses = check_poses(poses)
+    poses, op, pts = _grasp_inputs(poses, openings, points, "points", gripper)
     m = len(poses)
-    op = _check_vector(openings, "openings", m)
-    if (op < -1e-9).any():
-        raise ValueError("openings: expected non-negative openings in metres")
-    op = np.clip(op, 0.0, gripper.max_opening)
-    pts = _as_numpy(points, "points")
-    if pts.ndim != 2 or pts.shape[1] != 3:
-        raise ValueError(f"points: expected shape (P, 3), got {pts.shape}")
-    if not np.isfinite(pts).all():
-        raise ValueError("points: contains NaN or inf")
     counts = np.zeros(m, dtype=np.int64)
     if m == 0 or len(pts) == 0:
         return counts
