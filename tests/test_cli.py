@@ -3,11 +3,14 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import pytest
+
 import pcfgrasp
 from pcfgrasp import _runtime
 from pcfgrasp.cli import main
 
 
+@pytest.mark.slow
 def test_help_and_version(capsys) -> None:
     assert main([]) == 0
     assert "pcfgrasp" in capsys.readouterr().out
@@ -45,10 +48,9 @@ def test_console_entry_restarts_once_with_tcmalloc(monkeypatch) -> None:
     assert len(calls) == 1
 
 
+@pytest.mark.slow
 def test_console_script_really_runs_under_tcmalloc_when_installed() -> None:
     if _runtime.tcmalloc_path() is None:
-        import pytest
-
         pytest.skip("tcmalloc is not installed (Debian: libtcmalloc-minimal4)")
     code = "import sys; sys.argv = ['pcfgrasp', '--version']; from pcfgrasp.cli import main; sys.exit(main())"
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)

@@ -20,6 +20,7 @@ def mug_like() -> trimesh.Trimesh:
     return trimesh.creation.revolve(profile, sections=48)
 
 
+@pytest.mark.slow
 def test_at_least_2000_collision_free_candidates_fast(mug_like: trimesh.Trimesh) -> None:
     t0 = time.perf_counter()
     cand = sample_antipodal_grasps(mug_like, 2000, rng=0)

@@ -38,6 +38,7 @@ def tiny_dataset(tmp_path_factory):
     return root, manifest
 
 
+@pytest.mark.slow
 def test_pipeline_writes_labels_views_and_manifest(tiny_dataset) -> None:
     root, m = tiny_dataset
     assert m["counts"]["ok"] == 1, m["skipped"]
@@ -57,6 +58,7 @@ def test_pipeline_writes_labels_views_and_manifest(tiny_dataset) -> None:
     assert not list(root.rglob(".*tmp*"))  # no temporary files left behind
 
 
+@pytest.mark.slow
 def test_same_seed_same_bytes_and_resume(tiny_dataset, tmp_path) -> None:
     root, _ = tiny_dataset
     before = _digest(root)
@@ -69,6 +71,7 @@ def test_same_seed_same_bytes_and_resume(tiny_dataset, tmp_path) -> None:
     assert _digest(other) == before
 
 
+@pytest.mark.slow
 def test_other_config_in_same_folder_is_refused(tiny_dataset) -> None:
     root, _ = tiny_dataset
     with pytest.raises(ValueError, match=r"another config.*seed"):
@@ -124,6 +127,7 @@ def test_bad_objects_are_skipped_and_reported(tmp_path) -> None:
     assert sum(m["counts"]["skipped_by_reason"].values()) == len(skipped) >= 1
 
 
+@pytest.mark.slow
 def test_ray_backend_on_a_local_instance(tmp_path) -> None:
     pytest.importorskip("ray")
     folder = _mesh_folder(tmp_path)
@@ -142,6 +146,7 @@ def test_ray_backend_on_a_local_instance(tmp_path) -> None:
     assert (tmp_path / "ray" / "meshes").is_dir()
 
 
+@pytest.mark.slow
 def test_inspect_statistics_picture_and_cli(tiny_dataset, tmp_path, capsys) -> None:
     root, _ = tiny_dataset
     stats = summarize(root)

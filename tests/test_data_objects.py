@@ -6,6 +6,14 @@ import numpy as np
 import pytest
 import trimesh
 
+from pcfgrasp.data.meshing import (
+    extrude_polygon,
+    marching_tetrahedra,
+    mesh_from_sdf,
+    revolve_profile,
+    ring_mesh,
+    rounded_box,
+)
 from pcfgrasp.data.objects import (
     CATEGORIES,
     CATEGORY_INFO,
@@ -13,13 +21,7 @@ from pcfgrasp.data.objects import (
     TRAIN_CATEGORIES,
     UNSEEN_CATEGORIES,
     ObjectSpec,
-    extrude_polygon,
     make_object,
-    marching_tetrahedra,
-    mesh_from_sdf,
-    revolve_profile,
-    ring_mesh,
-    rounded_box,
 )
 from pcfgrasp.data.splits import SplitConfig, make_split, split_from_config
 

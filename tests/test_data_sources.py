@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 
 import numpy as np
@@ -140,8 +139,6 @@ def test_procedural_items() -> None:
 
 
 def test_acronym_source(acronym_dir: Path) -> None:
-    if importlib.util.find_spec("pcfgrasp.data.acronym") is None:
-        pytest.skip("pcfgrasp.data.acronym is not written yet")
     items = list_acronym(acronym_dir / "examples" / "grasps", mesh_root=acronym_dir / "examples")
     assert [it.category for it in items] == ["Mug", "Table"]
     mug = load_object(items[0])

@@ -11,23 +11,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 
 from pcfgrasp.cli import main
 from pcfgrasp.geometry import matrix_to_quaternion
-from pcfgrasp.inference import read_results, write_depth_png, write_point_cloud
 from pcfgrasp.inference.cli import read_transform
 from pcfgrasp.inference.demo import demo_scene
+from pcfgrasp.inference.readers import read_results
+from pcfgrasp.inference.writers import write_depth_png, write_point_cloud
 from pcfgrasp.models import GraspNetConfig, build_model, save_model
-
-
-@pytest.fixture(scope="module", autouse=True)
-def _one_torch_thread():
-    """One torch thread: on a loaded shared machine two OpenMP threads wait on each other (5x slower)."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
 
 
 @pytest.fixture(autouse=True)
@@ -41,7 +32,7 @@ def files(tmp_path_factory) -> dict[str, Path]:
     from PIL import Image
 
     d = tmp_path_factory.mktemp("inputs")
-    s = demo_scene("box", seed=1)
+    s = demo_scene("box", seed=1).observation
     segmap = s.mask.astype(np.int32)
     segmap[:10, :10] = 2  # a second label: the target must be chosen
     out = {"dir": d}

@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
+from pcfgrasp.arm import PandaIK, pregrasp_poses
 from pcfgrasp.geometry.transforms import make_transform, random_rotation
 from pcfgrasp.gripper import PANDA
 from pcfgrasp.inference.filters import (
-    PandaIK,
     closing_filter,
     closing_region,
     closing_region_counts,
@@ -18,7 +18,6 @@ from pcfgrasp.inference.filters import (
     collision_filter,
     direction_scores,
     gripper_boxes,
-    pregrasp_poses,
     reachability_filter,
     score_filter,
 )

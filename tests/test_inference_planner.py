@@ -14,33 +14,23 @@ import numpy as np
 import pytest
 import torch
 
-from pcfgrasp.inference import (
-    closing_region_counts,
-    collision_filter,
-    read_results,
-    score_filter,
-    select_grasps,
-)
+from pcfgrasp.inference.config import PlannerConfig
 from pcfgrasp.inference.demo import demo_scene, robot_pose_opposite_camera
-from pcfgrasp.inference.planner import (
-    GraspPlanner,
-    PlannerConfig,
-    PlanResult,
-    WeightsNotFoundError,
-    lazy_select,
-    pretrained_paths,
-)
+from pcfgrasp.inference.filters import closing_region_counts, collision_filter, score_filter
+from pcfgrasp.inference.planner import GraspPlanner, lazy_select
 from pcfgrasp.inference.preprocess import PreprocessConfig, object_points_from_depth, prepare_points
+from pcfgrasp.inference.readers import read_results
+from pcfgrasp.inference.result import PlanResult
+from pcfgrasp.inference.select import select_grasps
 from pcfgrasp.models import save_model
+from pcfgrasp.models.pretrained import WeightsNotFoundError, pretrained_paths
+from pcfgrasp.observation import Observation
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _one_torch_thread():
-    """One torch thread: on a loaded shared machine two OpenMP threads wait on each other (5x slower)."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+def _object_points(scene) -> np.ndarray:
+    """The demo scene's object points with the planner's default preprocessing."""
+    obs = scene.observation
+    return object_points_from_depth(obs.depth, obs.K, obs.mask)
 
 
 @pytest.fixture(scope="module")
@@ -57,7 +47,7 @@ def scene():
 
 @pytest.fixture(scope="module")
 def depth_result(planner, scene) -> PlanResult:
-    return planner.plan(depth=scene.depth, K=scene.K, mask=scene.mask, T_robot_camera=scene.T_robot_camera)
+    return planner.plan(scene.observation)
 
 
 def _rigid(poses: np.ndarray) -> None:
@@ -95,7 +85,7 @@ def test_precision_defaults_to_bf16_where_native(planner, scene, depth_result) -
 
     assert PlannerConfig().precision == "auto" and planner.bf16 is False
     auto = planner.with_config(precision="auto")
-    r = auto.plan(depth=scene.depth, K=scene.K, mask=scene.mask, T_robot_camera=scene.T_robot_camera)
+    r = auto.plan(scene.observation)
     assert r.info["precision"] == ("bf16" if bf16_supported("cpu") else "fp32")
     assert depth_result.info["precision"] == "fp32"
     # bf16 autocast keeps the grasps: same best contacts, scores within bf16 rounding
@@ -121,15 +111,15 @@ def test_depth_plan_frames_scores_and_limits(planner, scene, depth_result) -> No
     assert r.contacts.shape == (m, 3) and r.points.shape == (1024, 3) and r.completion.shape == (1024, 3)
     _rigid(r.poses)
     # robot frame = T_robot_camera @ camera frame
-    assert np.allclose(r.poses_robot, scene.T_robot_camera @ r.poses)
+    assert np.allclose(r.poses_robot, scene.observation.T_robot_camera @ r.poses)
     # the paper's score filter on the camera-frame poses
-    assert np.allclose(r.final_scores, score_filter(r.poses, r.scores, scene.T_robot_camera))
+    assert np.allclose(r.final_scores, score_filter(r.poses, r.scores, scene.observation.T_robot_camera))
     assert np.all(np.diff(r.final_scores) <= 1e-12)  # best first
     # contacts are the network points the grasps were predicted at, all in the camera frame
     assert np.allclose(r.contacts, r.points[r.indices], atol=1e-6)
     assert np.allclose(r.points.mean(axis=0), r.mean, atol=1e-5)
     # the network points come from the masked depth (camera frame, within the object's depth range)
-    obj = object_points_from_depth(scene.depth, scene.K, scene.mask)
+    obj = _object_points(scene)
     assert r.points[:, 2].min() >= obj[:, 2].min() - 1e-4 and r.points[:, 2].max() <= obj[:, 2].max() + 1e-4
     # the hand opens fully by default; the contact lies between the fingers at the pad line
     assert planner.config.opening == "full" and np.all(r.openings == 0.08)
@@ -142,16 +132,17 @@ def test_depth_plan_frames_scores_and_limits(planner, scene, depth_result) -> No
     assert np.array_equal(r.best, r.poses[0])
 
 
-def test_segmap_input_selects_the_same_points(planner, scene) -> None:
-    segmap = np.where(scene.mask, 7, 0).astype(np.int32)
+def test_segmap_input_selects_the_same_points(scene) -> None:
+    obs = scene.observation
+    segmap = np.where(obs.mask, 7, 0).astype(np.int32)
     segmap[:5, :5] = 3  # another label
-    a, _ = planner.object_points(depth=scene.depth, K=scene.K, segmap=segmap, segment_id=7)
-    b, _ = planner.object_points(depth=scene.depth, K=scene.K, mask=scene.mask)
+    a = Observation(depth=obs.depth, K=obs.K, segmap=segmap, segment_id=7).object_points()
+    b = Observation(depth=obs.depth, K=obs.K, mask=obs.mask).object_points()
     assert np.array_equal(a, b)
     with pytest.raises(ValueError, match="segment_id"):
-        planner.object_points(depth=scene.depth, K=scene.K, segmap=segmap)  # two labels: which one?
-    single = np.where(scene.mask, 7, 0)
-    c, _ = planner.object_points(depth=scene.depth, K=scene.K, segmap=single)  # the only label
+        Observation(depth=obs.depth, K=obs.K, segmap=segmap).object_points()  # two labels: which one?
+    single = np.where(obs.mask, 7, 0)
+    c = Observation(depth=obs.depth, K=obs.K, segmap=single).object_points()  # the only label
     assert np.array_equal(c, b)
 
 
@@ -165,7 +156,7 @@ def test_point_input_no_transform_and_max_grasps(planner, scene, monkeypatch) ->
     monkeypatch.setattr(planner_module, "load_model", fail)
     monkeypatch.setattr(planner_module, "build_model", fail)
     net = planner.network
-    pts = object_points_from_depth(scene.depth, scene.K, scene.mask)
+    pts = _object_points(scene)
     r = planner.plan(pts, max_grasps=7)
     assert planner.network is net
     assert len(r) == 7 and r.info["n_input_points"] == len(pts)
@@ -177,7 +168,7 @@ def test_point_input_no_transform_and_max_grasps(planner, scene, monkeypatch) ->
 
 
 def test_staged_network_run_equals_forward(planner, scene) -> None:
-    pts = object_points_from_depth(scene.depth, scene.K, scene.mask)[:600]  # fewer points: cheaper
+    pts = _object_points(scene)[:600]  # fewer points: cheaper
     x = torch.from_numpy(pts - pts.mean(axis=0))
     timings: dict[str, float] = {}
     out = planner.run_network(x, timings)
@@ -259,9 +250,7 @@ def test_lazy_select_replaces_rejected_grasps() -> None:
 
 
 def test_predicted_opening_follows_the_width_head(planner, scene, depth_result) -> None:
-    r = planner.with_config(opening="predicted").plan(
-        depth=scene.depth, K=scene.K, mask=scene.mask, T_robot_camera=scene.T_robot_camera
-    )
+    r = planner.with_config(opening="predicted").plan(scene.observation)
     # the same grasps; only the commanded opening changes: min(width + 5 mm, 8 cm)
     assert np.allclose(r.poses, depth_result.poses) and np.allclose(r.widths, depth_result.widths)
     assert np.allclose(r.openings, np.minimum(r.widths + 0.005, 0.08))
@@ -271,8 +260,8 @@ def test_predicted_opening_follows_the_width_head(planner, scene, depth_result) 
 def test_collision_and_reachability_filters(planner, scene) -> None:
     # point-cloud input: the scene of the collision filter defaults to the object points themselves
     p = planner.with_config(collision=True, reachability=True, max_grasps=2, max_filter_checks=6)
-    pts = object_points_from_depth(scene.depth, scene.K, scene.mask)
-    r = p.plan(pts, T_robot_camera=scene.T_robot_camera)
+    pts = _object_points(scene)
+    r = p.plan(pts, T_robot_camera=scene.observation.T_robot_camera)
     info = r.info
     assert info["n_checked"] <= 6 and len(r) <= 2
     assert info["n_collisions"] + info["n_unreachable"] <= info["n_checked"]
@@ -280,11 +269,11 @@ def test_collision_and_reachability_filters(planner, scene) -> None:
     if len(r):
         assert collision_filter(r.poses, r.openings, pts).all()  # fully open (the default opening)
         assert collision_filter(r.poses, np.minimum(r.widths + 0.005, 0.08), pts).all()  # and as predicted
-        assert np.allclose(r.poses_robot, scene.T_robot_camera @ r.poses)
+        assert np.allclose(r.poses_robot, scene.observation.T_robot_camera @ r.poses)
 
 
 def test_auto_opening_opens_fully_only_where_that_is_free(planner, scene) -> None:
-    pts = object_points_from_depth(scene.depth, scene.K, scene.mask)
+    pts = _object_points(scene)
     kw = dict(collision=True, max_grasps=20, max_filter_checks=128)
     auto = planner.with_config(opening="auto", **kw).plan(pts)
     full = planner.with_config(opening="full", **kw).plan(pts)
@@ -301,7 +290,7 @@ def test_auto_opening_opens_fully_only_where_that_is_free(planner, scene) -> Non
 
 
 def test_closing_filter_keeps_grasps_that_close_on_the_object(planner, scene) -> None:
-    pts = object_points_from_depth(scene.depth, scene.K, scene.mask)
+    pts = _object_points(scene)
     p = planner.with_config(closing_min_points=5, max_grasps=10, max_filter_checks=64)
     r = p.plan(pts)
     assert r.info["n_empty"] <= r.info["n_checked"] <= 64

@@ -11,12 +11,12 @@ from pcfgrasp.camera import REALSENSE_D435
 from pcfgrasp.inference.preprocess import (
     PreprocessConfig,
     adaptive_outlier_mask,
-    check_points,
     object_points_from_depth,
     prepare_points,
     remove_radius_outliers,
     uncenter_poses,
 )
+from pcfgrasp.validation import check_points
 
 
 def _sphere(n: int, radius: float = 0.05, centre=(0.0, 0.0, 0.7), seed: int = 0) -> np.ndarray:
@@ -226,7 +226,8 @@ def test_uncenter_poses_inverts_centring():
         uncenter_poses(poses, np.zeros(2))
 
 
-@pytest.mark.parametrize("n", [500, 5000])  # the close-pairs path and the ball-query path
+# the close-pairs path and the ball-query path (the 5000-point case takes ~3 s: slow)
+@pytest.mark.parametrize("n", [500, pytest.param(5000, marks=pytest.mark.slow)])
 def test_radius_neighbor_counts_match_brute_force(n: int) -> None:
     from pcfgrasp.inference.preprocess import _PAIR_COUNT_MAX_POINTS, radius_neighbor_counts
 

@@ -14,6 +14,7 @@ from pcfgrasp.cli import main
 from pcfgrasp.models import GraspNetConfig, build_model, prepare_for_inference
 
 
+@pytest.mark.slow
 def test_bench_models_cli_prints_a_table(capsys, tmp_path) -> None:
     out_json = tmp_path / "bench.json"
     rc = main(["bench", "models", "--sizes", "compact", "--variants", "pointnet", "--dtypes", "fp32",

@@ -126,6 +126,7 @@ def test_completion_networks_shape(backend: str) -> None:
             assert net(_view(1, n=300)).shape == (1, 1024, 3)  # any number of input points
 
 
+@pytest.mark.slow
 def test_pcf_layer_features() -> None:
     torch.manual_seed(0)
     layer = PCFLayer(PCFLayerConfig()).eval()
@@ -215,6 +216,7 @@ def test_inference_chunking_equals_one_block(monkeypatch) -> None:
 
 
 @pytest.mark.parametrize("variant", VARIANTS)
+@pytest.mark.slow
 def test_prepared_network_equals_plain(variant: str, compact_nets) -> None:
     plain = set_pregroup(copy.deepcopy(compact_nets[variant]), False).eval()
     fast = prepare_for_inference(plain)
@@ -236,6 +238,7 @@ def test_prepared_network_equals_plain(variant: str, compact_nets) -> None:
     assert ((f_out - f_ref).abs().max() / scale) < 1e-5
 
 
+@pytest.mark.slow
 def test_prepared_paper_network_equals_plain() -> None:
     torch.manual_seed(2)
     net = build_model(GraspNetConfig.paper("pcf")).eval()

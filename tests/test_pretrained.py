@@ -5,8 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pcfgrasp.inference.planner import GraspPlanner, PlannerConfig, weights_dir
+from pcfgrasp.inference.config import PlannerConfig
+from pcfgrasp.inference.planner import GraspPlanner
 from pcfgrasp.models import read_config
+from pcfgrasp.models.pretrained import weights_dir
 
 SHIPPED = {"default": "pcf", "compact_pointnet": "pointnet", "compact_on_completion": "on_completion"}
 
@@ -32,7 +34,7 @@ def test_pretrained_plans_on_a_rendered_view(name):
 
     scene = demo_scene("box", seed=1)
     planner = GraspPlanner.from_pretrained(name, device="cpu", config=PlannerConfig(collision=False))
-    res = planner.plan(depth=scene.depth, K=scene.K, mask=scene.mask, T_robot_camera=scene.T_robot_camera)
+    res = planner.plan(scene.observation)
     assert planner.trained and len(res) > 0
     assert np.isfinite(res.poses).all() and np.all((res.scores >= 0) & (res.scores <= 1))
     R = res.poses[:, :3, :3]

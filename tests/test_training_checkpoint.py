@@ -6,24 +6,17 @@ import shutil
 import pytest
 import torch
 
+from _helpers import tiny_completion
 from pcfgrasp.models import build_model, load_model
+from pcfgrasp.models.pretrained import find_checkpoint, resolve_model_checkpoint
 from pcfgrasp.training.checkpoint import (
     atomic_write_text,
-    find_checkpoint,
     load_checkpoint,
     optimizer_state_from_tensors,
     optimizer_state_to_tensors,
-    resolve_model_checkpoint,
     save_checkpoint,
 )
 from pcfgrasp.training.config import TrainConfig
-from test_training_helpers import one_thread, tiny_completion
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    with one_thread():
-        yield
 
 
 def _setup(seed: int = 0):

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+from _helpers import TINY_COMPLETION, TINY_POINTS, tiny_data
 from pcfgrasp.training.augment import (
     augment_sample,
     center_sample,
@@ -23,13 +24,6 @@ from pcfgrasp.training.dataset import (
     find_shards,
 )
 from pcfgrasp.training.metrics import label_grasp_poses
-from test_training_helpers import TINY_POINTS, one_thread, tiny_data
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    with one_thread():
-        yield
 
 
 @pytest.fixture(scope="module")
@@ -175,3 +169,20 @@ def test_collate_and_worker_independence(data) -> None:
 
     for a, b in zip(run(0), run(2), strict=True):  # the augmentation does not depend on the worker
         assert torch.equal(a, b)
+
+
+def test_synthetic_dataset_is_consistent(tmp_path) -> None:
+    root = tiny_data(tmp_path / "data", train=2, val=1, views=2)
+    assert (root / "manifest.json").is_file()
+    ds = ViewDataset(root, "train")
+    assert len(ds) == 4 and len(ds.shards) == 2
+    s = ds[3]
+    assert s["points"].shape == (TINY_POINTS, 3) and s["completion"].shape == (TINY_COMPLETION, 3)
+    # Grasp contacts lie on the object surface: each is near a completion sample of the same view.
+    cp = s["contact_points"].reshape(-1, 3)
+    d = np.linalg.norm(cp[:, None] - s["completion"][None], axis=-1).min(axis=1)
+    assert d.max() < 0.02
+    np.testing.assert_allclose(
+        np.linalg.norm(s["contact_points"][:, 1] - s["contact_points"][:, 0], axis=1), s["width"], atol=1e-5
+    )
+    assert np.abs((s["approach"] * s["baseline"]).sum(-1)).max() < 1e-5

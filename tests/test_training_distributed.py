@@ -14,13 +14,14 @@ import torch
 from safetensors.torch import load_file
 
 import pcfgrasp
+from _helpers import tiny_config, tiny_data
 from pcfgrasp.models import build_model
 from pcfgrasp.training.distributed import DistContext, all_reduce_sums, choose_device, state_digest
-from test_training_helpers import one_thread, tiny_config, tiny_data
 
 SRC = Path(pcfgrasp.__file__).resolve().parents[1]
 
 
+@pytest.mark.slow
 def test_two_cpu_ranks_hold_identical_weights(tmp_path) -> None:
     data = tiny_data(tmp_path / "data", train=3, val=1, views=4)
     # 12 training views, 4 per rank and step: 2 steps per epoch; stop inside the second epoch.
@@ -56,12 +57,11 @@ def test_two_cpu_ranks_hold_identical_weights(tmp_path) -> None:
     digests = final["rank_digests"]
     assert len(digests) == 2 and digests[0] == digests[1]
     # The saved weights are those ranks' weights, and training changed them.
-    with one_thread():
-        torch.manual_seed(cfg.seed)
-        net = build_model(cfg.model)
-        initial = state_digest(net)
-        net.load_state_dict(load_file(str(tmp_path / "run" / "last" / "model.safetensors")))
-        assert state_digest(net) == digests[0] != initial
+    torch.manual_seed(cfg.seed)
+    net = build_model(cfg.model)
+    initial = state_digest(net)
+    net.load_state_dict(load_file(str(tmp_path / "run" / "last" / "model.safetensors")))
+    assert state_digest(net) == digests[0] != initial
     with open(tmp_path / "run" / "val.csv", newline="") as fh:
         val = list(csv.DictReader(fh))
     assert [float(r["views"]) for r in val] == [4.0, 4.0]  # two validations, each over all 4 val views

@@ -14,12 +14,12 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
+from _helpers import tiny_data, tiny_grasp
 from pcfgrasp.cli import main
 from pcfgrasp.models import build_model, save_model
 from pcfgrasp.training.dataset import TrainingSamples, ViewDataset
 from pcfgrasp.training.evaluate import EvalConfig, evaluate_grasp_network, format_table, view_categories
 from pcfgrasp.training.metrics import label_grasp_poses
-from test_training_helpers import one_thread, tiny_data, tiny_grasp
 
 
 @pytest.fixture(scope="module")
@@ -111,22 +111,21 @@ def test_metrics_equal_a_brute_force_reference(data) -> None:
     )
     views = _labels(data)
     net = _Oracle(views, noise=0.012)
-    with one_thread():
-        res = evaluate_grasp_network(net, data, config)
-        ref: dict[str, dict[str, float]] = {}
-        for cat, pts, labels in views:
-            with torch.no_grad():
-                out = net(pts[None])
-            pred, score = out.poses[0].double().numpy(), out.score[0].double().numpy()
-            lab = labels.double().numpy()
-            r = ref.setdefault(cat, {"views": 0, "labels": 0})
-            r["views"] += 1
-            r["labels"] += len(lab)
-            for k, t in ((1, 0.45), (5, 0.55)):
-                ph, pc, ch = _brute_force(pred, score, lab, k, t)
-                r[f"ph{k}"] = r.get(f"ph{k}", 0) + ph
-                r[f"pc{k}"] = r.get(f"pc{k}", 0) + pc
-                r[f"ch{t}"] = r.get(f"ch{t}", 0) + ch
+    res = evaluate_grasp_network(net, data, config)
+    ref: dict[str, dict[str, float]] = {}
+    for cat, pts, labels in views:
+        with torch.no_grad():
+            out = net(pts[None])
+        pred, score = out.poses[0].double().numpy(), out.score[0].double().numpy()
+        lab = labels.double().numpy()
+        r = ref.setdefault(cat, {"views": 0, "labels": 0})
+        r["views"] += 1
+        r["labels"] += len(lab)
+        for k, t in ((1, 0.45), (5, 0.55)):
+            ph, pc, ch = _brute_force(pred, score, lab, k, t)
+            r[f"ph{k}"] = r.get(f"ph{k}", 0) + ph
+            r[f"pc{k}"] = r.get(f"pc{k}", 0) + pc
+            r[f"ch{t}"] = r.get(f"ch{t}", 0) + ch
     assert sorted(res["categories"]) == ["apple", "box"]
     for cat, r in ref.items():
         got = res["categories"][cat]
@@ -158,8 +157,7 @@ def test_the_label_grasps_themselves_score_full_precision_and_coverage(data) -> 
 
 
 def test_view_stride_takes_every_nth_view_of_each_shard(data, net) -> None:
-    with one_thread():
-        res = evaluate_grasp_network(net, data, EvalConfig(split="val", view_stride=2, table_free=False))
+    res = evaluate_grasp_network(net, data, EvalConfig(split="val", view_stride=2, table_free=False))
     assert res["groups"]["all"]["views"] == 4  # views 0 and 2 of two 3-view shards
     assert "precision@10" in format_table({"tiny": res})
 
@@ -180,9 +178,8 @@ def test_bad_config_and_inputs_name_the_argument(data, net) -> None:
 def test_cli_evaluates_checkpoints_and_writes_json_and_charts(data, net, tmp_path, capsys) -> None:
     ckpt = save_model(net, tmp_path / "ckpt")
     out = tmp_path / "eval"
-    with one_thread():
-        rc = main(["train", "evaluate", f"tiny={ckpt}", str(ckpt), "--data", str(data), "--split", "val",
-                   "--all-labels", "--out", str(out), "--no-progress", "--top-k", "3"])
+    rc = main(["train", "evaluate", f"tiny={ckpt}", str(ckpt), "--data", str(data), "--split", "val",
+               "--all-labels", "--out", str(out), "--no-progress", "--top-k", "3"])
     assert rc == 0
     text = capsys.readouterr().out
     assert "| tiny |" in text and "| ckpt |" in text
@@ -198,15 +195,14 @@ def test_cli_evaluates_checkpoints_and_writes_json_and_charts(data, net, tmp_pat
 
 
 def test_a_shipped_weights_name_wins_over_a_folder_of_that_name(net, tmp_path, monkeypatch) -> None:
-    from pcfgrasp.inference.planner import pretrained_paths
+    from pcfgrasp.models.pretrained import pretrained_paths
     from pcfgrasp.training.cli import _load_grasp_network
 
     if not pretrained_paths("default")["grasp"].is_file():
         pytest.skip("no shipped weights installed")
     save_model(net, tmp_path / "default")
     monkeypatch.chdir(tmp_path)
-    with one_thread():
-        shipped = _load_grasp_network("default", "cpu", None)
-        folder = _load_grasp_network("./default", "cpu", None)
+    shipped = _load_grasp_network("default", "cpu", None)
+    folder = _load_grasp_network("./default", "cpu", None)
     assert shipped.config.num_points == 1024
     assert folder.config.num_points == net.config.num_points != 1024

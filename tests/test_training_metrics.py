@@ -163,10 +163,10 @@ def test_chamfer_l1_brute_force() -> None:
 
 def test_label_grasps_moved_to_the_points_score_perfectly(tmp_path) -> None:
     """Labels (training) and metrics (validation) agree on frames and gripper conventions."""
+    from _helpers import tiny_data
     from pcfgrasp.training.dataset import TrainingSamples, ViewDataset, collate_views
     from pcfgrasp.training.labels import expand_contact_pairs, point_labels
     from pcfgrasp.training.losses import label_poses
-    from test_training_helpers import tiny_data
 
     data = tiny_data(tmp_path / "data", train=1, val=1, views=3)
     samples = TrainingSamples(ViewDataset(data, "val"), None)

@@ -8,17 +8,11 @@ import pytest
 import torch
 from safetensors.torch import load_file
 
+from _helpers import tiny_completion, tiny_config, tiny_data
 from pcfgrasp.cli import main
 from pcfgrasp.models import bf16_supported, load_model
 from pcfgrasp.training.config import ScheduleConfig
 from pcfgrasp.training.trainer import train
-from test_training_helpers import one_thread, tiny_completion, tiny_config, tiny_data
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    with one_thread():
-        yield
 
 
 @pytest.fixture(scope="module")
@@ -67,6 +61,7 @@ def test_completion_run_outputs_and_best(completion_run) -> None:
     assert load_model(run / "best").config == tiny_completion()
 
 
+@pytest.mark.slow
 def test_grasp_resume_is_exact_and_completion_stays_frozen(data, completion_run, tmp_path) -> None:
     common = dict(completion_checkpoint=str(completion_run), epochs=3)  # 3 batches per epoch, 9 steps
     straight = train(tiny_config("grasp", data, tmp_path / "a", max_steps=8, **common))

@@ -2,9 +2,8 @@
 
 PointNet++-style networks allocate and free many mid-sized tensors per step. With glibc's default
 malloc, freed blocks above the (dynamic) mmap threshold go back to the kernel and are faulted in again on
-the next step; on the 2-core development machine a paper-size training step took 17 s that way, 5.6 s
-with tcmalloc preloaded and about 6.8 s with glibc's thresholds raised. pcfgrasp's CLI calls
-:func:`tune_allocator` at start-up, which
+the next step, which makes every training step much slower (``docs/measurements.md``, section "Memory
+allocator"). pcfgrasp's CLI calls :func:`tune_allocator` at start-up, which
 
 0. when it is the console script's own process (not a library call) and tcmalloc is installed but not
    loaded, restarts itself once with tcmalloc in ``LD_PRELOAD`` (:func:`reexec_with_tcmalloc`);

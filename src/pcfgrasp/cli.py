@@ -16,15 +16,15 @@ import os
 import sys
 from collections.abc import Sequence
 
-from pcfgrasp import __version__
 from pcfgrasp._runtime import reexec_with_tcmalloc, tune_allocator
+from pcfgrasp._version import __version__
 
 # Modules with a ``register(subparsers) -> None`` function. Later sub-commands are appended here.
 _COMMAND_MODULES: tuple[str, ...] = (
     "pcfgrasp.inference.cli",
     "pcfgrasp.data.cli",
     "pcfgrasp.training.cli",
-    "pcfgrasp.simulation.cli",
+    "pcfgrasp.evaluation.cli",
     "pcfgrasp.bench",
 )
 

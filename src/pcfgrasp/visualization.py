@@ -9,10 +9,11 @@ the two fingers as outlines at the grasp's opening), the best grasp in red.
   in plain JavaScript (no CDN, no network access, no dependencies): drag to rotate, wheel to zoom,
   shift-drag to pan, check boxes for the layers and a slider for the number of grasps shown.
 
-Frames: the inputs are in one frame F (e.g. the camera frame of :class:`~pcfgrasp.inference.PlanResult`).
-``T_display`` maps F into the displayed frame, whose +z is drawn up: :func:`display_transform` gives the
-robot base frame when ``T_robot_camera`` is known and otherwise turns the OpenCV camera frame (y down,
-z forward) so that the image's up is up. Gripper frame: ACRONYM Panda (+z approach, +x closing).
+Frames: the inputs are in one frame F (e.g. the camera frame of
+:class:`~pcfgrasp.inference.result.PlanResult`). ``T_display`` maps F into the displayed frame, whose +z
+is drawn up: :func:`display_transform` gives the robot base frame when ``T_robot_camera`` is known and
+otherwise turns the OpenCV camera frame (y down, z forward) so that the image's up is up. Gripper frame:
+ACRONYM Panda (+z approach, +x closing).
 Lengths in metres.
 """
 

@@ -45,8 +45,9 @@ import torch
 
 from pcfgrasp._runtime import tune_allocator
 from pcfgrasp.bench import Column, format_table, format_values
+from pcfgrasp.inference.config import PlannerConfig
 from pcfgrasp.inference.filters import score_filter
-from pcfgrasp.inference.planner import GraspPlanner, PlannerConfig, _randomise_batchnorm
+from pcfgrasp.inference.planner import GraspPlanner, _randomise_batchnorm
 from pcfgrasp.inference.preprocess import PreprocessConfig, object_points_from_depth, uncenter_poses
 from pcfgrasp.inference.select import select_grasps
 from pcfgrasp.models import (
@@ -219,8 +220,9 @@ def run(args: argparse.Namespace) -> int:
         dtypes = [d for d in dtypes if d != "bf16"]
     scene = demo_scene(args.object, args.seed)
     pre = PreprocessConfig()
-    points = object_points_from_depth(scene.depth, scene.K, scene.mask, pre)
-    T = scene.T_robot_camera
+    obs = scene.observation
+    points = object_points_from_depth(obs.depth, obs.K, obs.mask, pre)
+    T = obs.T_robot_camera
     print(f"pcfgrasp bench pipeline: {scene.object_name}, {len(points)} object points -> 1024; torch "
           f"{torch.__version__}, {torch.get_num_threads()} threads, allocator: {allocator}; median of "
           f"{args.repeats} runs after {args.warmup}; filters: score filter + spread-out top-{args.max_grasps}"

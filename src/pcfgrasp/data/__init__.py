@@ -1,7 +1,10 @@
 """Training data from meshes: objects, splits, rendering, noise, views and grasp labels.
 
+Above :mod:`pcfgrasp.physics` (the labeller's shake test), below the planners and the training loops.
+
 Modules (import them directly; this package imports nothing heavy):
 
+- :mod:`pcfgrasp.data.meshing`    closed-form mesh primitives (revolutions, lofts, boxes, extrusions, SDFs)
 - :mod:`pcfgrasp.data.objects`    :class:`ObjectSpec` and the procedural household-object library
 - :mod:`pcfgrasp.data.sources`    meshes from pybullet_data, folders of mesh files and ACRONYM files
 - :mod:`pcfgrasp.data.splits`     deterministic train / val / test splits with unseen test categories

@@ -50,7 +50,8 @@ class AcronymObject:
         contacts: optional (N, 2, 3) finger-pad contacts (NaN where invalid).
         contact_valid: optional (N,) bool.
         qualities: extra per-grasp arrays (N,) from ``grasps/qualities/flex``, keyed by name
-            (``object_in_gripper`` itself is in ``success``).
+            (``object_in_gripper`` itself is in ``success``), and pcfgrasp's own labels from
+            ``grasps/qualities/pcfgrasp`` keyed ``"pcfgrasp/<name>"``.
         extra: other scalars or small arrays from ``object/`` and ``gripper/`` (``mass``, ``com``, ...).
     """
 
@@ -152,6 +153,12 @@ def read_acronym(
             for k, v in f["grasps/qualities/flex"].items()
             if k != "object_in_gripper" and isinstance(v, h5py.Dataset)
         }
+        if "grasps/qualities/pcfgrasp" in f:
+            qualities.update({
+                f"pcfgrasp/{k}": np.asarray(v[()])
+                for k, v in f["grasps/qualities/pcfgrasp"].items()
+                if isinstance(v, h5py.Dataset)
+            })
         contacts = (
             np.asarray(f["grasps/contact_points"][()], dtype=np.float64)
             if ("grasps/contact_points" in f)
@@ -216,6 +223,8 @@ def write_acronym(
     contacts: np.ndarray | None = None,
     contact_valid: np.ndarray | None = None,
     qualities: dict[str, np.ndarray] | None = None,
+    labels: dict[str, np.ndarray] | None = None,
+    object_extra: dict[str, np.ndarray] | None = None,
 ) -> Path:
     """Write grasps in the ACRONYM layout, atomically (a temp file in the same folder, then ``os.replace``).
 
@@ -232,6 +241,11 @@ def write_acronym(
         contacts: optional (N, 2, 3) finger-pad contacts -> ``grasps/contact_points``.
         contact_valid: optional (N,) bool -> ``grasps/contact_valid``.
         qualities: optional extra (N,) arrays written under ``grasps/qualities/flex/<name>``.
+        labels: optional (N,) arrays of pcfgrasp's own labeller written under
+            ``grasps/qualities/pcfgrasp/<name>`` (read back as ``qualities["pcfgrasp/<name>"]``), e.g.
+            ``quality`` and ``pose_index`` of data v2 (:mod:`pcfgrasp.data.context`).
+        object_extra: optional arrays written under ``object/<name>`` (read back in ``extra``), e.g. the
+            ``resting_poses`` (P, 4, 4) and ``resting_probabilities`` (P,) of data v2.
 
     Returns:
         The written path.
@@ -252,9 +266,13 @@ def write_acronym(
         contact_valid = np.asarray(contact_valid).astype(bool).reshape(-1)
         if len(contact_valid) != n:
             raise ValueError(f"contact_valid: expected {n} values, got {len(contact_valid)}")
-    for k, v in (qualities or {}).items():
-        if len(np.asarray(v).reshape(-1)) != n:
-            raise ValueError(f"qualities: {k!r} has {len(np.asarray(v).reshape(-1))} values, expected {n}")
+    for group, arrays in (("qualities", qualities), ("labels", labels)):
+        for k, v in (arrays or {}).items():
+            if len(np.asarray(v).reshape(-1)) != n:
+                raise ValueError(f"{group}: {k!r} has {len(np.asarray(v).reshape(-1))} values, expected {n}")
+    reserved = {"file", "scale", "density", "friction", "mass", "volume", "com", "inertia"}
+    if set(object_extra or {}) & reserved:
+        raise ValueError(f"object_extra: names {sorted(set(object_extra or {}) & reserved)} are reserved")
     if not np.isfinite(scale) or scale <= 0:
         raise ValueError(f"scale: expected a positive number, got {scale}")
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -266,6 +284,10 @@ def write_acronym(
             f.create_dataset("grasps/qualities/flex/object_in_gripper", data=success.astype(np.int64))
             for k, v in (qualities or {}).items():
                 f.create_dataset(f"grasps/qualities/flex/{k}", data=np.asarray(v).reshape(-1))
+            for k, v in (labels or {}).items():
+                f.create_dataset(f"grasps/qualities/pcfgrasp/{k}", data=np.asarray(v).reshape(-1))
+            for k, v in (object_extra or {}).items():
+                f.create_dataset(f"object/{k}", data=np.asarray(v))
             if contacts is not None:
                 f.create_dataset("grasps/contact_points", data=contacts)
             if contact_valid is not None:

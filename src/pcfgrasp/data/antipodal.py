@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -157,6 +158,7 @@ def sample_antipodal_grasps(
     rng: np.random.Generator | int | None = None,
     checker: GripperCollisionChecker | None = None,
     gripper: PandaGripper = PANDA,
+    accept: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> GraspCandidates:
     """Collision-free antipodal Panda grasp candidates on a mesh (see the module docstring).
 
@@ -167,6 +169,8 @@ def sample_antipodal_grasps(
         rng: a NumPy Generator or seed (deterministic for a given seed).
         checker: a prebuilt collision checker for ``mesh`` at ``config.opening`` (built if ``None``).
         gripper: the gripper model.
+        accept: an extra test, ``accept(poses (M, 4, 4)) -> (M,) bool`` (True = keep), applied before the
+            collision test (e.g. "the hand stays above the table"; cheap tests save FCL queries).
 
     Returns:
         :class:`GraspCandidates`.
@@ -217,7 +221,9 @@ def sample_antipodal_grasps(
         poses[..., 3, 3] = 1.0
         poses = poses.reshape(-1, 4, 4)
         n_poses += len(poses)
-        free = ~checker.in_collision(poses)
+        free = np.ones(len(poses), dtype=bool) if accept is None else np.asarray(accept(poses), dtype=bool)
+        if free.any():
+            free[free] = ~checker.in_collision(poses[free])
         if free.any():
             pair = np.repeat(np.arange(len(p)), k)[free]
             out_t.append(poses[free])

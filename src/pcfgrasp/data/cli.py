@@ -6,7 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from pcfgrasp.data.generate import BACKENDS, NOISE_MODELS, STAGES, GenerateConfig
+from pcfgrasp.data.generate import BACKENDS, LABELLERS, NOISE_MODELS, STAGES, GenerateConfig
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -16,7 +16,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     g = sub.add_parser(
         "generate",
-        help="objects -> physics-verified grasps -> rendered views (resumable)",
+        help="objects -> grasp labels -> rendered views (resumable)",
         description="Generate a data set. Rerun the same command to resume an interrupted run.",
     )
     g.add_argument("out", metavar="DIR", help="output folder")
@@ -31,8 +31,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     g.add_argument("--n-test", type=int, default=d.n_test_per_category, help="test instances per category")
     g.add_argument("--views", type=int, default=d.n_views, help="views per object")
     g.add_argument("--noise", choices=NOISE_MODELS, default=d.noise)
-    g.add_argument("--candidates", type=int, default=d.n_candidates, help="grasp candidates per object")
-    g.add_argument("--verify", type=int, default=d.n_verify, help="candidates shake-tested per object")
+    g.add_argument("--labeller", choices=LABELLERS, default=d.labeller,
+                   help="physics (data v1, default: shake-tested free-floating candidates) or pad_rays "
+                        "(data v2: every candidate of every resting pose, pad-ray quality)")
+    g.add_argument("--candidates", type=int, default=d.n_candidates,
+                   help="grasp candidates per resting pose (physics: per object)")
+    g.add_argument("--max-poses", type=int, default=d.max_poses, help="pad_rays: resting poses per object")
+    g.add_argument("--pose-coverage", type=float, default=d.pose_coverage,
+                   help="pad_rays: the poses hold at least this share of the stable-pose probability")
+    g.add_argument("--verify", type=int, default=d.n_verify,
+                   help="physics: candidates shake-tested per object")
     g.add_argument("--label-density", default=str(d.label_density), metavar="KG_M3",
                    help=f"object density in the physics labeller (default {d.label_density}, ACRONYM's), "
                         "or 'object' for each object's own density")
@@ -76,6 +84,9 @@ def _generate(args: argparse.Namespace) -> int:
         noise=args.noise,
         n_candidates=args.candidates,
         n_verify=args.verify,
+        labeller=args.labeller,
+        max_poses=args.max_poses,
+        pose_coverage=args.pose_coverage,
         label_density=_density(args.label_density),
         extra_sources=tuple(args.source),
         max_extra=args.max_extra,

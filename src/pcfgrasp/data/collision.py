@@ -18,7 +18,7 @@ import trimesh
 from pcfgrasp.geometry import MAX_OPENING
 from pcfgrasp.gripper import PANDA, PandaGripper
 
-__all__ = ["GripperCollisionChecker", "gripper_in_collision", "mesh_to_bvh"]
+__all__ = ["GripperCollisionChecker", "gripper_in_collision", "mesh_to_bvh", "swept_hand_mesh"]
 
 
 def mesh_to_bvh(mesh: trimesh.Trimesh) -> fcl.BVHModel:
@@ -30,6 +30,23 @@ def mesh_to_bvh(mesh: trimesh.Trimesh) -> fcl.BVHModel:
     return bvh
 
 
+def swept_hand_mesh(gripper: PandaGripper, opening: float, approach_distance: float = 0.0) -> trimesh.Trimesh:
+    """The hand's collision mesh at ``opening`` swept ``approach_distance`` metres back along -z.
+
+    Gripper frame, metres. With ``approach_distance`` 0 it is the hand itself
+    (:meth:`~pcfgrasp.gripper.PandaGripper.mesh`); otherwise the convex hull of each (convex) collision
+    part at both ends of the straight approach, which is exactly the volume the part sweeps.
+    """
+    if approach_distance <= 0:
+        return gripper.mesh(opening, "collision")
+    back = np.array([0.0, 0.0, -float(approach_distance)])
+    hulls = []
+    for part in gripper.parts(opening, "collision"):
+        v = np.asarray(part.convex_hull.vertices, dtype=np.float64)
+        hulls.append(trimesh.convex.convex_hull(np.concatenate([v, v + back])))
+    return trimesh.util.concatenate(hulls)
+
+
 class GripperCollisionChecker:
     """Collision of the Panda hand at one opening with one object, for many hand poses.
 
@@ -39,6 +56,9 @@ class GripperCollisionChecker:
         gripper: the gripper model.
         check_containment: also report a collision when hand points lie inside the object (only used
             when ``mesh`` is watertight).
+        approach_distance: also test the straight approach: the hand swept this many metres back along
+            its -z (0: the hand at the pose only). Each collision part of the hand is convex, so its swept
+            volume is exactly the convex hull of the part at both ends of the path.
 
     The object and hand BVHs are built once; :meth:`in_collision` may be called many times.
     """
@@ -49,12 +69,18 @@ class GripperCollisionChecker:
         opening: float = MAX_OPENING,
         gripper: PandaGripper = PANDA,
         check_containment: bool = True,
+        approach_distance: float = 0.0,
     ) -> None:
         if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
             raise ValueError("mesh: expected a non-empty trimesh.Trimesh")
         self.opening = gripper.check_opening(opening)
         self.mesh = mesh
-        self.hand_mesh = gripper.mesh(self.opening, "collision")
+        if not np.isfinite(approach_distance) or approach_distance < 0:
+            raise ValueError(
+                f"approach_distance: expected a non-negative distance in metres, got {approach_distance}"
+            )
+        self.approach_distance = float(approach_distance)
+        self.hand_mesh = swept_hand_mesh(gripper, self.opening, self.approach_distance)
         self._obj = fcl.CollisionObject(mesh_to_bvh(mesh), fcl.Transform())
         self._hand = fcl.CollisionObject(mesh_to_bvh(self.hand_mesh), fcl.Transform())
         self._request = fcl.CollisionRequest()

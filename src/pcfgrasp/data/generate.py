@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from pcfgrasp import __version__
+from pcfgrasp._version import __version__
 from pcfgrasp.data.shards import ObjectContacts, shard_is_valid, write_shard
 from pcfgrasp.data.splits import SPLIT_NAMES, SplitConfig, split_from_config
 
@@ -44,6 +44,7 @@ STAGES: tuple[str, ...] = ("objects", "labels", "views")
 _NO_CONTACTS = (np.zeros((0, 2, 3)), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0))
 NOISE_MODELS: tuple[str, ...] = ("gaussian", "sensor", "none")
 BACKENDS: tuple[str, ...] = ("process", "ray")
+LABELLERS: tuple[str, ...] = ("pad_rays", "physics")
 
 
 @dataclass(frozen=True)
@@ -61,19 +62,25 @@ class GenerateConfig:
         noise: depth noise model: ``"gaussian"`` (METHOD.md: N(0, 1 mm) clipped at 5 mm), ``"sensor"``
             (multiplicative + correlated + edge dropout), or ``"none"``.
         n_candidates: antipodal grasp candidates per object before collision rejection (ACRONYM: 2000).
-        n_verify: how many collision-free candidates are shake-tested in physics per object. Physics runs at
-            about 3-5 grasps per core-second here, so verifying all 2000 candidates of 200 objects would take
-            ~14 h on 2 cores; 128 (about 100 successes per object) fits the 2-hour budget.
+        n_verify: how many collision-free candidates are shake-tested in physics per object (why 128:
+            ``docs/measurements.md``, section "Data generation").
         min_success: objects with fewer successful grasps are skipped ("nothing graspable"), after the
             labeller's top-up: while fewer succeeded, another ``n_verify`` candidates are tested, up to
             ``max_verify`` in all.
         max_verify: the top-up's limit of verified candidates per object.
         label_density: the density (kg/m^3) of every object in the physics labeller, ACRONYM's convention
             (both real ACRONYM files here store 150 kg/m^3, friction 1.0); ``None`` uses each object's own
-            density (realistic masses: a laptop of 900-1400 kg/m^3 weighs 1.5-2 kg). Measured on one
-            laptop: 0 of 128 shake-tested grasps held at its own 2.1 kg, 68 at 150 kg/m^3; a mug, a bottle
-            and a wineglass changed by 1, 1 and 18 of 128. The shipped ``grasp_v1`` data set was made with
-            ``None`` (all 12 laptops skipped). The simulated robot experiments use realistic masses.
+            density (realistic masses: a laptop of 900-1400 kg/m^3 weighs 1.5-2 kg; what it changes:
+            ``docs/measurements.md``, section "Data generation"). The shipped ``grasp_v1`` data set was made
+            with ``None`` (all 12 laptops skipped). The simulated robot experiments use realistic masses.
+        labeller: ``"physics"`` (data v1, default: ``n_verify`` free-floating candidates shake-tested in
+            PyBullet; :mod:`pcfgrasp.data.labels`) or ``"pad_rays"`` (data v2: every candidate of every
+            resting pose, free of the object and the table, scored by the pad-ray quality;
+            :mod:`pcfgrasp.data.context`). Manifests written before this field existed are v1.
+        pose_coverage: v2: the resting poses labelled hold at least this much of the stable-pose
+            probability ...
+        max_poses: ... with at most this many poses per object; each view shows the object in one of
+            them (views shared out in proportion to the poses' probabilities) with that pose's labels.
         extra_sources: additional objects, each ``"folder:PATH[:SCALE]"``, ``"pybullet_data"`` or
             ``"acronym:GRASP_DIR[:MESH_ROOT]"``; they go to the ``train`` split.
         max_extra: at most this many objects are taken from each extra source.
@@ -92,6 +99,9 @@ class GenerateConfig:
     min_success: int = 10
     max_verify: int = 512
     label_density: float | None = 150.0
+    labeller: str = "physics"
+    pose_coverage: float = 0.95
+    max_poses: int = 8
     extra_sources: tuple[str, ...] = ()
     max_extra: int = 1000
 
@@ -109,6 +119,12 @@ class GenerateConfig:
             if isinstance(d, bool) or not isinstance(d, (int, float)) or not (np.isfinite(d) and d > 0):
                 raise ValueError(f"label_density: expected a positive density in kg/m^3 or None, got {d!r}")
             object.__setattr__(self, "label_density", float(d))
+        if self.labeller not in LABELLERS:
+            raise ValueError(f"labeller: expected one of {LABELLERS}, got {self.labeller!r}")
+        if not (isinstance(self.pose_coverage, (int, float)) and 0 < self.pose_coverage <= 1):
+            raise ValueError(f"pose_coverage: expected a fraction in (0, 1], got {self.pose_coverage!r}")
+        if isinstance(self.max_poses, bool) or not isinstance(self.max_poses, int) or self.max_poses < 1:
+            raise ValueError(f"max_poses: expected a positive integer, got {self.max_poses!r}")
         if self.noise not in NOISE_MODELS:
             raise ValueError(f"noise: expected one of {NOISE_MODELS}, got {self.noise!r}")
         for key in ("elevation_deg", "distance"):
@@ -151,6 +167,8 @@ class GenerateConfig:
         d = dict(data)
         # manifests written before label_density existed labelled with each object's own density
         d.setdefault("label_density", None)
+        # ... and shake-tested free-floating candidates (data v1)
+        d.setdefault("labeller", "physics")
         for key in ("elevation_deg", "distance", "extra_sources"):
             if key in d:
                 d[key] = tuple(d[key])
@@ -283,7 +301,8 @@ def run_task(task: Task, root: str, config_dict: dict[str, Any], stages: tuple[s
         t0 = time.perf_counter()
         if task.source != "acronym" and "labels" in stages and not _grasps_valid(grasp_path, config):
             seed = object_seed(config.seed, task.name, "labels")
-            stats = _label(obj(), config, seed, grasp_path, mesh_path)
+            label = _label_in_context if config.labeller == "pad_rays" else _label
+            stats = label(obj(), config, seed, grasp_path, mesh_path)
             res.n_candidates, res.n_verified = stats.get("n_candidates", 0), stats.get("n_verified", 0)
         res.seconds["labels"] = time.perf_counter() - t0
 
@@ -291,21 +310,22 @@ def run_task(task: Task, root: str, config_dict: dict[str, Any], stages: tuple[s
         t0 = time.perf_counter()
         has_labels = task.source == "acronym" or grasp_path.exists()
         contacts = None
+        rest = None
         if has_labels:
-            contacts, res.n_success, n_in_file = _object_contacts(task, grasp_path, obj)
+            contacts, res.n_success, n_in_file, rest = _object_contacts(task, grasp_path, obj)
             res.n_verified = res.n_verified or n_in_file  # also count files labelled by an earlier run
-            res.n_contacts = len(contacts.width)
+            res.n_contacts = sum(len(c.width) for c in contacts)
             if res.n_contacts < config.min_success:
                 raise BadObjectError("nothing_graspable", f"{res.n_contacts} successful grasps with contacts")
         elif "views" in stages:
             if "labels" in stages:
                 raise ValueError(f"labels: no grasp file was written at {grasp_path}")
             # Views without grasp labels: enough for training the completion network.
-            contacts = ObjectContacts(task.name, task.category, *_NO_CONTACTS)
+            contacts = [ObjectContacts(task.name, task.category, *_NO_CONTACTS)]
         if "views" in stages:
             if not shard_is_valid(shard_path):
                 res.n_views = _render_shard(
-                    obj(), contacts, config, object_seed(config.seed, task.name, "views"), shard_path
+                    obj(), contacts, config, object_seed(config.seed, task.name, "views"), shard_path, rest
                 )
             else:
                 from pcfgrasp.data.shards import ShardReader
@@ -369,10 +389,40 @@ def _label(obj, config: GenerateConfig, seed: int, out_path: Path, mesh_path: Pa
     return {"n_candidates": int(result.n_candidates), "n_verified": len(result.success)}
 
 
-def _object_contacts(task: Task, grasp_path: Path, obj: Callable) -> tuple[ObjectContacts, int, int]:
-    """The contacts of an object's successful grasps (object frame), the number of successes and of
-    verified grasps in the file.
+def _label_in_context(
+    obj, config: GenerateConfig, seed: int, out_path: Path, mesh_path: Path
+) -> dict[str, int]:
+    """Label one object in each of its resting poses with the pad-ray labeller (data v2); returns counts."""
+    from pcfgrasp.data.acronym import write_acronym
+    from pcfgrasp.data.context import ContextLabelConfig, label_in_context
 
+    cfg = ContextLabelConfig(coverage=config.pose_coverage, max_poses=config.max_poses,
+                             n_candidates=config.n_candidates)
+    labels = label_in_context(obj.mesh, cfg, rng=seed)
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    rel = os.path.relpath(mesh_path, out_path.parent.parent)
+    contacts = labels.contacts.copy()
+    valid = labels.success & labels.contact_valid
+    contacts[~valid] = np.nan
+    write_acronym(
+        out_path, labels.transforms, labels.success, mesh_file=rel, scale=1.0,
+        density=_label_density(obj, config), friction=float(obj.friction), mesh=obj.mesh,
+        contacts=contacts, contact_valid=valid,
+        labels={"quality": labels.quality, "pose_index": labels.pose_index,
+                "closing_width": labels.width, "required_friction": labels.friction},
+        object_extra={"resting_poses": labels.poses, "resting_probabilities": labels.pose_probabilities},
+    )
+    return {"n_candidates": len(labels), "n_verified": len(labels)}
+
+
+def _object_contacts(
+    task: Task, grasp_path: Path, obj: Callable
+) -> tuple[list[ObjectContacts], int, int, tuple[np.ndarray, np.ndarray] | None]:
+    """The contacts of an object's successful grasps (object frame), the number of successes and of
+    labelled grasps in the file, and the resting poses the grasps were labelled in.
+
+    Data v2 files (with ``pcfgrasp/pose_index`` labels and ``object/resting_poses``) give one contact set
+    per resting pose and ``(poses (P, 4, 4), probabilities (P,))``; other files one set and ``None``.
     ``obj`` returns the task's object; it is only called when the grasp file holds no contacts.
     """
     from pcfgrasp.data.acronym import read_acronym
@@ -383,6 +433,15 @@ def _object_contacts(task: Task, grasp_path: Path, obj: Callable) -> tuple[Objec
         raise ValueError(f"labels: no grasp file {path}; run the labels stage first")
     acr = read_acronym(path, load_mesh=False)
     ok = acr.success
+    pose_index = acr.qualities.get("pcfgrasp/pose_index")
+    if pose_index is not None and "object/resting_poses" in acr.extra and acr.contacts is not None:
+        poses = np.asarray(acr.extra["object/resting_poses"], dtype=np.float64).reshape(-1, 4, 4)
+        probs = np.asarray(acr.extra["object/resting_probabilities"], dtype=np.float64).reshape(-1)
+        sets = []
+        for p in range(len(poses)):
+            sel = ok & (pose_index == p) & (acr.contact_valid if acr.contact_valid is not None else True)
+            sets.append(_contact_set(task, acr.contacts[sel], acr.transforms[sel]))
+        return sets, int(ok.sum()), len(ok), (poses, probs)
     if acr.contacts is not None and acr.contact_valid is not None:
         pts, valid = acr.contacts[ok], acr.contact_valid[ok]
         T = acr.transforms[ok]
@@ -397,7 +456,17 @@ def _object_contacts(task: Task, grasp_path: Path, obj: Callable) -> tuple[Objec
         gc = finger_contacts(obj().mesh, acr.transforms[ok])
         v = gc.valid & (gc.width > 1e-6)
         pts, approach, baseline, width = gc.points[v], gc.approach[v], gc.baseline[v], gc.width[v]
-    return ObjectContacts(task.name, task.category, pts, approach, baseline, width), int(ok.sum()), len(ok)
+    sets = [ObjectContacts(task.name, task.category, pts, approach, baseline, width)]
+    return sets, int(ok.sum()), len(ok), None
+
+
+def _contact_set(task: Task, pts: np.ndarray, T: np.ndarray) -> ObjectContacts:
+    """An :class:`ObjectContacts` from (K, 2, 3) pad contacts and the (K, 4, 4) grasp poses."""
+    diff = pts[:, 1] - pts[:, 0]
+    width = np.linalg.norm(diff, axis=1)
+    keep = width > 1e-6
+    pts, T, diff, width = pts[keep], T[keep], diff[keep], width[keep]
+    return ObjectContacts(task.name, task.category, pts, T[:, :3, 2], diff / width[:, None], width)
 
 
 def _view_config(config: GenerateConfig):
@@ -410,11 +479,43 @@ def _view_config(config: GenerateConfig):
     )
 
 
-def _render_shard(obj, contacts: ObjectContacts, config: GenerateConfig, seed: int, path: Path) -> int:
+def _render_shard(
+    obj,
+    contacts: list[ObjectContacts],
+    config: GenerateConfig,
+    seed: int,
+    path: Path,
+    rest: tuple[np.ndarray, np.ndarray] | None = None,
+) -> int:
+    """Render an object's views into one shard; returns the number of views.
+
+    Without ``rest``: one scene in a random stable pose, every view using contact set 0. With ``rest``
+    (data v2): the ``n_views`` views are shared out over the resting poses in proportion to their
+    probabilities (largest remainders; every pose with a share gets its own scene), and a view's
+    ``object`` index is its pose, i.e. it uses that pose's contact set.
+    """
+    import dataclasses as _dc
+
     from pcfgrasp.data.scenes import make_scene, render_views
 
-    scene = make_scene(obj, _view_config(config), seed=seed)
-    views = render_views(scene)
+    vc = _view_config(config)
+    if rest is None:
+        views = render_views(make_scene(obj, vc, seed=seed))
+        index = np.zeros(len(views), dtype=np.int32)
+    else:
+        poses, probs = rest
+        share = probs / probs.sum() * config.n_views
+        counts = np.floor(share).astype(int)
+        for k in np.argsort(-(share - counts), kind="stable")[: config.n_views - counts.sum()]:
+            counts[k] += 1
+        views, idx = [], []
+        for p in np.flatnonzero(counts):
+            scene = make_scene(obj, _dc.replace(vc, n_views=int(counts[p])), seed=seed + 7919 * int(p),
+                               rest=(poses[p : p + 1], np.ones(1)))
+            vs = render_views(scene)
+            views += vs
+            idx += [int(p)] * len(vs)
+        index = np.asarray(idx, dtype=np.int32)
     if not views:
         return 0
     arrays = {
@@ -422,13 +523,13 @@ def _render_shard(obj, contacts: ObjectContacts, config: GenerateConfig, seed: i
         "completion": np.stack([v.completion for v in views]),
         "T_world_camera": np.stack([v.T_world_camera for v in views]),
         "T_world_object": np.stack([v.T_world_object for v in views]),
-        "object": np.zeros(len(views), dtype=np.int32),
+        "object": index,
         "n_visible": np.array([v.n_visible for v in views], dtype=np.int32),
     }
     write_shard(
         path,
         arrays,
-        [contacts],
+        contacts,
         attrs={
             "generator": f"pcfgrasp {__version__}",
             "seed": seed,

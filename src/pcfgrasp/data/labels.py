@@ -4,7 +4,7 @@
 
 1. :func:`pcfgrasp.data.antipodal.sample_antipodal_grasps`: ``n_candidates`` antipodal poses that are
    collision-free at the open width (exact FCL test);
-2. :func:`pcfgrasp.simulation.grasp_check.GraspSimulator`: the PyBullet shake test on ``n_verify`` of
+2. :func:`pcfgrasp.physics.shake.GraspSimulator`: the PyBullet shake test on ``n_verify`` of
    them (all by default), giving ``object_in_gripper``;
 3. :func:`pcfgrasp.data.contacts.finger_contacts`: finger-pad ray contacts of the successful grasps;
 4. :func:`pcfgrasp.data.acronym.write_acronym`: the verified grasps in the ACRONYM layout (plus
@@ -27,7 +27,7 @@ from pcfgrasp.data.acronym import write_acronym
 from pcfgrasp.data.antipodal import AntipodalConfig, sample_antipodal_grasps
 from pcfgrasp.data.contacts import finger_contacts
 from pcfgrasp.geometry import MAX_OPENING
-from pcfgrasp.simulation.grasp_check import GraspSimulator, ShakeTestConfig
+from pcfgrasp.physics.shake import GraspSimulator, ShakeTestConfig
 
 __all__ = ["LabelConfig", "LabelResult", "label_object"]
 
@@ -43,7 +43,8 @@ class LabelConfig:
         min_success: top-up target: while fewer than this many verified grasps succeeded (with valid pad
             contacts), another batch of ``n_verify`` unverified candidates is tested ...
         max_verify: ... until this many were verified in all (``None``: no top-up). Objects with few
-            good grasps (a laptop: ~2 % of the candidates hold) would otherwise be lost from the data.
+            good grasps (a laptop; ``docs/measurements.md``, section "Data generation") would otherwise be
+            lost from the data.
         density: object density, kg/m^3 (ACRONYM: 150).
         friction: object friction coefficient (ACRONYM: 1.0).
         contact_max_distance: a pad ray must hit within this distance, metres (METHOD.md: 0.08).

@@ -22,19 +22,19 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
+from pcfgrasp.validation import check_number
+
 __all__ = ["GaussianNoise", "NoiseModel", "SensorNoise", "add_depth_noise", "gaussian_noise", "sensor_noise"]
 
 _MIN_DEPTH = 1e-6  # valid pixels never fall to 0 or below through additive noise
 
 
 def _check_nonneg(value: float, name: str) -> None:
-    if not np.isfinite(value) or value < 0:
-        raise ValueError(f"{name}: expected a non-negative number, got {value}")
+    check_number(value, name, 0.0, what="a non-negative number")
 
 
 def _check_prob(value: float, name: str) -> None:
-    if not np.isfinite(value) or not 0 <= value <= 1:
-        raise ValueError(f"{name}: expected a probability in [0, 1], got {value}")
+    check_number(value, name, 0.0, 1.0, "a probability in [0, 1]")
 
 
 @dataclass(frozen=True)

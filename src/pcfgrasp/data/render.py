@@ -13,15 +13,15 @@ which limits depth precision to about 1e-7 relative (0.1 um at 1 m).
 
 from __future__ import annotations
 
-import time
 from collections.abc import Sequence
 
 import numpy as np
 import trimesh
 
 from pcfgrasp.camera import REALSENSE_D435, Intrinsics
+from pcfgrasp.validation import check_rigid
 
-__all__ = ["Renderer", "benchmark_render", "camera_rays", "render_depth"]
+__all__ = ["Renderer", "camera_rays", "render_depth"]
 
 #: Segmentation value of pixels whose ray hits nothing.
 BACKGROUND = -1
@@ -49,16 +49,6 @@ def camera_rays(intrinsics: Intrinsics) -> np.ndarray:
     rays[..., 1] = v[:, None]
     rays[..., 2] = 1.0
     return rays.reshape(-1, 3)
-
-
-def _check_pose(T: object, name: str) -> np.ndarray:
-    arr = np.asarray(T, dtype=np.float64)
-    if arr.shape != (4, 4) or not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name}: expected a finite (4, 4) rigid transform, got shape {arr.shape}")
-    r = arr[:3, :3]
-    if not np.allclose(r @ r.T, np.eye(3), atol=1e-5) or np.linalg.det(r) < 0:
-        raise ValueError(f"{name}: the rotation part is not a proper rotation matrix")
-    return arr
 
 
 class Renderer:
@@ -95,7 +85,8 @@ class Renderer:
             raise ValueError(f"ids: must be int32 values other than the background {BACKGROUND}")
         # One Embree geometry for the whole scene: the INTERSECT query then returns a global triangle index,
         # from which the mesh (via face_mesh) and the exact hit distance (via the triangle's plane, in
-        # float64) follow; this is about 5x faster than asking embreex for its full hit records.
+        # float64) follow, instead of asking embreex for its full hit records (why: docs/measurements.md,
+        # section "Depth rendering").
         self._vertices = np.concatenate([np.asarray(m.vertices, dtype=np.float64) for m in meshes])
         offsets = np.cumsum([0] + [len(m.vertices) for m in meshes])
         faces = np.concatenate(
@@ -163,7 +154,7 @@ class Renderer:
             ``(depth, segmentation)``: (H, W) float32 depth ``z`` in metres in the camera frame, 0 where
             the ray hits nothing; (H, W) int32 id of the mesh seen at each pixel, -1 for background.
         """
-        T = _check_pose(T_world_camera, "T_world_camera")
+        T = check_rigid(T_world_camera, "T_world_camera", tol=1e-5)
         if not isinstance(intrinsics, Intrinsics):
             raise ValueError(
                 f"intrinsics: expected a pcfgrasp.camera.Intrinsics, got {type(intrinsics).__name__}"
@@ -197,43 +188,3 @@ def render_depth(
         (H, W) float32 depth in metres (0 = no hit) and (H, W) int32 segmentation (-1 = background).
     """
     return Renderer(scene_meshes, ids).render(T_world_camera, intrinsics)
-
-
-def benchmark_render(n_views: int = 10, category: str = "mug", seed: int = 0) -> dict[str, float]:
-    """Time the data pipeline on this machine.
-
-    Renders ``n_views`` 640x480 views of a procedural object on a table with the default view settings.
-
-    Returns:
-        A dictionary with ``render_ms`` (ray casting only, per view), ``view_ms`` (render, noise,
-        back-projection and FPS to 1024 points, per view, as :func:`pcfgrasp.data.scenes.render_views`
-        does it), ``scene_build_ms`` (stable poses, scene and Embree build, per scene) and
-        ``objects_per_s`` (procedural generation rate over all categories, one instance each).
-    """
-    from pcfgrasp.data.objects import CATEGORIES, make_object
-    from pcfgrasp.data.scenes import ViewConfig, make_scene, render_views
-
-    if int(n_views) < 1:
-        raise ValueError(f"n_views: expected at least 1, got {n_views}")
-    t0 = time.perf_counter()
-    for i, c in enumerate(CATEGORIES):
-        make_object(c, i)
-    objects_per_s = len(CATEGORIES) / (time.perf_counter() - t0)
-    obj = make_object(category, seed)
-    t0 = time.perf_counter()
-    scene = make_scene(obj, ViewConfig(n_views=int(n_views)), seed=seed)
-    build_ms = (time.perf_counter() - t0) * 1e3
-    t0 = time.perf_counter()
-    for T in scene.camera_poses:
-        scene.renderer.render(T, scene.intrinsics)
-    render_ms = (time.perf_counter() - t0) * 1e3 / len(scene.camera_poses)
-    t0 = time.perf_counter()
-    views = render_views(scene, seed=seed)
-    view_ms = (time.perf_counter() - t0) * 1e3 / len(scene.camera_poses)
-    return {
-        "render_ms": render_ms,
-        "view_ms": view_ms,
-        "scene_build_ms": build_ms,
-        "objects_per_s": objects_per_s,
-        "views_kept": float(len(views)),
-    }

@@ -272,14 +272,8 @@ def _inside(hull: trimesh.Trimesh, point: np.ndarray) -> bool:
     return bool(np.all(d < 0))
 
 
-def stable_pose(mesh: trimesh.Trimesh, rng: np.random.Generator) -> tuple[np.ndarray, int, float]:
-    """A random stable resting pose of ``mesh`` on a horizontal plane, drawn with trimesh's probabilities.
-
-    Returns:
-        ``(T, index, probability)``: (4, 4) transform of the mesh frame (z up after it, resting on some
-        plane z = const), the pose's index in trimesh's list (-1 when none was found: identity) and its
-        probability.
-    """
+def _stable_poses(mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray]:
+    """trimesh's stable poses of ``mesh`` and their probabilities (normalised; empty when none found)."""
     com = mesh.center_mass if mesh.is_watertight else mesh.centroid
     hull = _support_hull(mesh)
     if not _inside(hull, com):
@@ -291,13 +285,71 @@ def stable_pose(mesh: trimesh.Trimesh, rng: np.random.Generator) -> tuple[np.nda
     transforms, probs = trimesh.poses.compute_stable_poses(hull, center_mass=com)
     probs = np.asarray(probs, dtype=np.float64)
     if len(transforms) == 0 or not np.all(np.isfinite(probs)) or probs.sum() <= 0:
+        return np.zeros((0, 4, 4)), np.zeros(0)
+    return np.asarray(transforms, dtype=np.float64), probs / probs.sum()
+
+
+def stable_pose(mesh: trimesh.Trimesh, rng: np.random.Generator) -> tuple[np.ndarray, int, float]:
+    """A random stable resting pose of ``mesh`` on a horizontal plane, drawn with trimesh's probabilities.
+
+    Returns:
+        ``(T, index, probability)``: (4, 4) transform of the mesh frame (z up after it, resting on some
+        plane z = const), the pose's index in trimesh's list (-1 when none was found: identity) and its
+        probability.
+    """
+    transforms, probs = _stable_poses(mesh)
+    if len(transforms) == 0:
         return np.eye(4), -1, 1.0
-    probs = probs / probs.sum()
     k = int(rng.choice(len(probs), p=probs))
-    return np.asarray(transforms[k], dtype=np.float64), k, float(probs[k])
+    return transforms[k], k, float(probs[k])
 
 
-def make_scene(obj: ObjectSpec, config: ViewConfig | None = None, seed: int = 0) -> Scene:
+def place_on_table(mesh: trimesh.Trimesh, T: np.ndarray) -> np.ndarray:
+    """``T`` (a rotation of the mesh frame, (4, 4)) moved so that the mesh's lowest point lies on z = 0 and
+    its centre of mass (centroid if not watertight) above the origin; returns the new (4, 4) transform."""
+    T = np.array(T, dtype=np.float64)
+    verts = np.einsum("ij,nj->ni", T[:3, :3], mesh.vertices) + T[:3, 3]
+    com = T[:3, :3] @ np.asarray(mesh.center_mass if mesh.is_watertight else mesh.centroid) + T[:3, 3]
+    T[:3, 3] -= np.array([com[0], com[1], verts[:, 2].min()])
+    return T
+
+
+def resting_poses(
+    mesh: trimesh.Trimesh, coverage: float = 0.95, max_poses: int = 8
+) -> tuple[np.ndarray, np.ndarray]:
+    """The resting poses of ``mesh`` on a table, most likely first, that together hold ``coverage`` of the
+    probability of where a dropped object ends up (trimesh's quasi-static stable-pose analysis).
+
+    Args:
+        mesh: the object, metres (watertight for a meaningful centre of mass).
+        coverage: the poses' probabilities add up to at least this (in (0, 1]) ...
+        max_poses: ... unless more than this many would be needed.
+
+    Returns:
+        ``(transforms, probabilities)``: (P, 4, 4) poses of the mesh frame in the table frame (z up, the
+        lowest point on z = 0, centre of mass above the origin; :func:`place_on_table`) and their (P,)
+        probabilities among all stable poses (descending; identity with probability 1 when trimesh finds
+        none).
+    """
+    if not 0 < coverage <= 1:
+        raise ValueError(f"coverage: expected a fraction in (0, 1], got {coverage!r}")
+    if isinstance(max_poses, bool) or not isinstance(max_poses, int) or max_poses < 1:
+        raise ValueError(f"max_poses: expected a positive integer, got {max_poses!r}")
+    transforms, probs = _stable_poses(mesh)
+    if len(transforms) == 0:
+        return place_on_table(mesh, np.eye(4))[None], np.ones(1)
+    order = np.argsort(-probs, kind="stable")
+    n = int(np.searchsorted(np.cumsum(probs[order]), coverage - 1e-12) + 1)
+    keep = order[: min(n, max_poses, len(order))]
+    return np.stack([place_on_table(mesh, transforms[k]) for k in keep]), probs[keep]
+
+
+def make_scene(
+    obj: ObjectSpec,
+    config: ViewConfig | None = None,
+    seed: int = 0,
+    rest: tuple[np.ndarray, np.ndarray] | None = None,
+) -> Scene:
     """Place ``obj`` in a random stable pose on the table and sample the cameras.
 
     The stable pose is drawn with trimesh's probabilities (``trimesh.poses.compute_stable_poses``), then a
@@ -308,6 +360,9 @@ def make_scene(obj: ObjectSpec, config: ViewConfig | None = None, seed: int = 0)
         obj: the object (its mesh should be watertight for meaningful stable poses).
         config: view settings (default :class:`ViewConfig`).
         seed: non-negative integer; the same (object, config, seed) gives the same scene.
+        rest: the resting poses to choose from, ``((P, 4, 4) poses of the mesh frame, (P,) probabilities)``
+            (e.g. :func:`resting_poses`, those the object's grasps were labelled in); the scene's
+            ``stable_pose_index`` is then the index into them. Default: all of trimesh's stable poses.
 
     Returns:
         A :class:`Scene`.
@@ -319,17 +374,18 @@ def make_scene(obj: ObjectSpec, config: ViewConfig | None = None, seed: int = 0)
         raise ValueError(f"config: expected a ViewConfig, got {type(config).__name__}")
     seed = _as_seed(seed)
     rng = np.random.default_rng([seed, 0x5CE4E])
-    T_rest, k, prob = stable_pose(obj.mesh, rng)
+    if rest is None:
+        T_rest, k, prob = stable_pose(obj.mesh, rng)
+    else:
+        poses, probs = np.asarray(rest[0], dtype=np.float64), np.asarray(rest[1], dtype=np.float64)
+        if poses.ndim != 3 or poses.shape[1:] != (4, 4) or probs.shape != (len(poses),) or not len(poses):
+            raise ValueError(f"rest: expected (P, 4, 4) poses and (P,) probabilities, got {poses.shape}")
+        k = int(rng.choice(len(probs), p=probs / probs.sum()))
+        T_rest, prob = poses[k], float(probs[k])
     yaw = rng.uniform(0.0, 2 * np.pi)
     c, s = np.cos(yaw), np.sin(yaw)
     T_yaw = np.array([[c, -s, 0, 0], [s, c, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]], dtype=np.float64)
-    T = T_yaw @ T_rest
-    verts = np.einsum("ij,nj->ni", T[:3, :3], obj.mesh.vertices) + T[:3, 3]
-    com = (
-        T[:3, :3] @ np.asarray(obj.mesh.center_mass if obj.mesh.is_watertight else obj.mesh.centroid)
-        + T[:3, 3]
-    )
-    T[:3, 3] -= np.array([com[0], com[1], verts[:, 2].min()])
+    T = place_on_table(obj.mesh, T_yaw @ T_rest)
     verts = np.einsum("ij,nj->ni", T[:3, :3], obj.mesh.vertices) + T[:3, 3]
     world = trimesh.Trimesh(verts, obj.mesh.faces, process=False)
     sx, sy, sz = config.table_size

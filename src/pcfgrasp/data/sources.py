@@ -38,7 +38,8 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from pcfgrasp.data.objects import ObjectSpec, make_object, marching_tetrahedra
+from pcfgrasp.data.meshing import marching_tetrahedra
+from pcfgrasp.data.objects import ObjectSpec, make_object
 from pcfgrasp.errors import InputError
 
 __all__ = [

@@ -20,7 +20,7 @@ import numpy as np
 from pcfgrasp.geometry.grasp import GRIPPER_DEPTH, MAX_OPENING, grasp_poses
 from pcfgrasp.gripper import PANDA, PandaGripper
 
-__all__ = ["table_free_grasps"]
+__all__ = ["hand_above_table", "table_free_grasps"]
 
 
 _HULLS: dict[tuple[int, float], tuple[PandaGripper, np.ndarray]] = {}
@@ -93,11 +93,44 @@ def table_free_grasps(
     if k == 0:
         return np.zeros(0, dtype=bool)
     poses = grasp_poses(cp[:, 0], a, b, w, gripper_depth=GRIPPER_DEPTH)  # (K, 4, 4) in F
-    world = T[None] @ poses
-    verts = _hull_vertices(gripper, float(gripper.check_opening(opening)))  # (V, 3)
-    # z of every hull vertex in the world: row 2 of R (K, 3) . v + t_z.
-    z = world[:, 2, :3] @ verts.T + world[:, 2, 3:4]  # (K, V)
-    low = z.min(axis=1)
-    if approach_distance > 0:
-        low = np.minimum(low, low - approach_distance * world[:, 2, 2])
+    return hand_above_table(T[None] @ poses, approach_distance, clearance, (opening,), gripper)
+
+
+def hand_above_table(
+    poses_world: np.ndarray,
+    approach_distance: float = 0.1,
+    clearance: float = 0.0,
+    openings: tuple[float, ...] = (MAX_OPENING,),
+    gripper: PandaGripper = PANDA,
+) -> np.ndarray:
+    """Which gripper poses keep the hand above the table plane z = 0, at the pose and along its approach.
+
+    Exact for the plane: every collision part of the hand is convex, so it dips below the plane exactly
+    when a convex-hull vertex does; a straight approach sweeps no lower than its two end poses, and the
+    fingers moving between two openings no lower than at those openings.
+
+    Args:
+        poses_world: (K, 4, 4) gripper poses in the world frame (z up, table top at z = 0).
+        approach_distance: the hand comes in along its +z over this many metres; 0 checks the pose only.
+        clearance: the hand must stay at least this high, metres (negative tolerates grazing).
+        openings: finger openings checked at the pose (e.g. fully open and the closing width: the closing
+            sweep); the approach is checked with the first.
+        gripper: the hand model.
+
+    Returns:
+        (K,) bool.
+    """
+    world = np.asarray(poses_world, dtype=np.float64)
+    if world.ndim != 3 or world.shape[1:] != (4, 4):
+        raise ValueError(f"poses_world: expected shape (K, 4, 4), got {world.shape}")
+    if not openings:
+        raise ValueError("openings: expected at least one finger opening")
+    lows = []
+    for opening in openings:
+        verts = _hull_vertices(gripper, float(gripper.check_opening(opening)))  # (V, 3)
+        # z of every hull vertex in the world: row 2 of R (K, 3) . v + t_z.
+        lows.append((world[:, 2, :3] @ verts.T + world[:, 2, 3:4]).min(axis=1))
+    low = np.min(lows, axis=0)
+    if approach_distance > 0:  # the approach, with the hand at the first opening
+        low = np.minimum(low, lows[0] - approach_distance * world[:, 2, 2])
     return low >= clearance

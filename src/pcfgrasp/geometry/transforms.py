@@ -102,7 +102,8 @@ def transform_points(transform: Array, points: Array) -> Array:
     t = transform[..., None, :3, 3]
     if is_torch(points):
         return points @ swap_last(r) + t
-    # NumPy's matmul with a 3-wide inner dimension skips BLAS and is ~20x slower than einsum on large N.
+    # einsum: NumPy's matmul with a 3-wide inner dimension skips BLAS (why: docs/measurements.md, section
+    # "Rigid transforms").
     return np.einsum("...ij,...nj->...ni", r, points) + t
 
 

@@ -60,7 +60,7 @@ def read_transform(path: str | Path, name: str = "--camera-to-robot") -> np.ndar
         FileNotFoundError: no such file.
         ValueError: unreadable, not 4x4, NaN / inf, or not a rigid transform.
     """
-    from pcfgrasp.inference.filters import check_rigid
+    from pcfgrasp.validation import check_rigid
 
     p = Path(path).expanduser()
     if not p.exists():
@@ -132,7 +132,7 @@ def _transform_from(raw: Any, name: str) -> np.ndarray:
 
 
 def _add_planner_arguments(p: argparse.ArgumentParser) -> None:
-    from pcfgrasp.inference.planner import PlannerConfig
+    from pcfgrasp.inference.config import PlannerConfig
 
     d = PlannerConfig()
     w = p.add_argument_group("network")
@@ -177,7 +177,7 @@ def _planner_config(args: argparse.Namespace, collision: bool, **pre: Any) -> An
     """The PlannerConfig of the common options (and the torch thread count, a process setting)."""
     import torch
 
-    from pcfgrasp.inference.planner import PlannerConfig
+    from pcfgrasp.inference.config import PlannerConfig
     from pcfgrasp.inference.preprocess import PreprocessConfig
 
     if args.threads < 0:
@@ -259,8 +259,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     d.add_argument("--no-png", action="store_true", help="do not write demo.png")
     d.add_argument("--no-html", action="store_true", help="do not write demo.html")
     _add_planner_arguments(d)
-    # One torch thread by default: the demo's network run takes ~0.1 s either way, and a single thread is
-    # immune to the many-fold slowdown of two OpenMP threads on a machine whose cores are shared.
+    # One torch thread by default: a single thread is immune to the many-fold slowdown of two OpenMP
+    # threads on a machine whose cores are shared (``docs/measurements.md``, section "Demo threads").
     d.set_defaults(func=_demo, threads=1)
 
 
@@ -268,8 +268,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _predict(args: argparse.Namespace) -> int:
-    from pcfgrasp.inference.demo import UNTRAINED_NOTE, load_planner
-    from pcfgrasp.inference.io import load_input
+    from pcfgrasp.inference.planner import UNTRAINED_NOTE, load_planner
+    from pcfgrasp.inference.readers import load_input
 
     try:
         config = _planner_config(args, args.collision, z_range=tuple(args.z_range))
@@ -280,15 +280,18 @@ def _predict(args: argparse.Namespace) -> int:
             raise ValueError(f"--top: expected a non-negative number, got {args.top}")
         data = load_input(args.input, mask=args.mask, segment_id=args.segment_id, intrinsics=args.intrinsics,
                           depth_scale=args.depth_scale, drop_nonfinite=args.drop_nonfinite)
-        # Reject unusable input before any weights are loaded.
+        if T is not None:
+            data = data.replace(T_robot_camera=T)
+        # Reject unusable input before any weights are loaded (the back-projection is kept for planning).
+        pre = config.preprocess
         if data.kind == "points":
-            n, need = len(data.points), config.preprocess.min_points  # type: ignore[arg-type]
-            if n < need:
-                raise InputError(f"{data.source}: expected at least {need} valid points, got {n}")
+            n = len(data.points)  # type: ignore[arg-type]
+            if n < pre.min_points:
+                raise InputError(f"{data.source}: expected at least {pre.min_points} valid points, got {n}")
         else:
-            data.object_points(config.preprocess)
+            data.object_points(pre.z_range, pre.min_points)
         planner = load_planner(args.weights, args.checkpoint, args.allow_untrained, config, args.device)
-        result = planner.plan_input(data, T_robot_camera=T)
+        result = planner.plan(data)
     except (ValueError, OSError) as exc:
         message = _one_line(exc)
         for api, flag in _API_TO_FLAG:

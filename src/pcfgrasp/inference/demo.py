@@ -15,9 +15,9 @@ Without installed weights it refuses to run unless ``allow_untrained`` (``--allo
 it then uses a randomly initialised compact network and says so in every output: the pipeline runs, but
 the grasps are meaningless.
 
-The command runs torch on one CPU thread unless ``--threads`` says otherwise: the network run takes about
-0.1-0.2 s either way, and on a machine whose two cores are shared with other work two OpenMP threads wait
-on each other (measured: plan 5 s with two threads against 0.15 s with one, at load average 5).
+The command runs torch on one CPU thread unless ``--threads`` says otherwise: on a machine whose two cores
+are shared with other work two OpenMP threads wait on each other (why: ``docs/measurements.md``, section
+"Demo threads").
 
 Frames: world (table top z = 0, z up), camera (OpenCV), robot (Panda base, z up, x towards the object).
 """
@@ -31,16 +31,15 @@ from pathlib import Path
 
 import numpy as np
 
-from pcfgrasp.inference.planner import GraspPlanner, PlannerConfig, PlanResult, WeightsNotFoundError
+from pcfgrasp.inference.config import PlannerConfig
+from pcfgrasp.inference.planner import UNTRAINED_NOTE, load_planner
+from pcfgrasp.inference.result import PlanResult
+from pcfgrasp.observation import Observation
 
 __all__ = ["DemoReport", "DemoScene", "demo_scene", "robot_pose_opposite_camera", "run_demo"]
 
 #: Distance of the robot base from the object in the demo (metres, in the table plane).
 ROBOT_DISTANCE: float = 0.55
-UNTRAINED_NOTE: str = (
-    "UNTRAINED: random network weights (--allow-untrained); the pipeline runs but these grasps are "
-    "meaningless"
-)
 
 
 @dataclass
@@ -48,23 +47,18 @@ class DemoScene:
     """One rendered demo view.
 
     Attributes:
-        depth: (H, W) float32 noisy depth in metres (0 = no return).
-        mask: (H, W) bool object mask.
-        K: (3, 3) camera matrix.
+        observation: what the planner gets: (H, W) float32 noisy depth in metres (0 = no return), the
+            (H, W) bool object mask, the (3, 3) camera matrix and the camera pose in the robot base frame.
         T_world_camera: (4, 4) camera pose in the world (table) frame.
         T_world_robot: (4, 4) robot base pose in the world frame.
-        T_robot_camera: (4, 4) camera pose in the robot base frame.
         object_name: the object's name.
         view_index: the rendered view.
         n_visible: object pixels with valid depth.
     """
 
-    depth: np.ndarray
-    mask: np.ndarray
-    K: np.ndarray
+    observation: Observation
     T_world_camera: np.ndarray
     T_world_robot: np.ndarray
-    T_robot_camera: np.ndarray
     object_name: str
     view_index: int
     n_visible: int
@@ -132,45 +126,16 @@ def demo_scene(category: str = "mug", seed: int = 0, view: int = 0) -> DemoScene
         raise ValueError(f"category: no view of {category!r} (seed {seed}) shows enough of the object")
     target = scene.object_mesh.bounds.mean(axis=0)
     T_wr = robot_pose_opposite_camera(target, v.T_world_camera)
+    obs = Observation(depth=v.depth, K=scene.intrinsics.K, mask=v.mask,
+                      T_robot_camera=invert(T_wr) @ v.T_world_camera, source="demo")
     return DemoScene(
-        depth=v.depth,
-        mask=v.mask,
-        K=scene.intrinsics.K,
+        observation=obs,
         T_world_camera=v.T_world_camera,
         T_world_robot=T_wr,
-        T_robot_camera=invert(T_wr) @ v.T_world_camera,
         object_name=v.object_name,
         view_index=v.view_index,
         n_visible=v.n_visible,
     )
-
-
-def load_planner(
-    weights: str = "default",
-    checkpoint: str | Path | None = None,
-    allow_untrained: bool = False,
-    config: PlannerConfig | None = None,
-    device: str | None = None,
-    untrained_size: str = "compact",
-) -> GraspPlanner:
-    """The planner of the demo and of ``pcfgrasp predict``: a checkpoint, else the shipped weights.
-
-    Falls back to a random ``untrained_size`` network only with ``allow_untrained``.
-
-    Raises:
-        WeightsNotFoundError: no weights and not ``allow_untrained``.
-    """
-    if checkpoint is not None:
-        return GraspPlanner.from_checkpoint(checkpoint, device=device, config=config)
-    try:
-        return GraspPlanner.from_pretrained(weights, device=device, config=config)
-    except WeightsNotFoundError as exc:
-        if not allow_untrained:
-            raise WeightsNotFoundError(
-                f"{exc}; or pass --allow-untrained to run the pipeline with random weights (meaningless "
-                "grasps, for trying the tool only)"
-            ) from None
-    return GraspPlanner.random_init(untrained_size, "pcf", seed=0, device=device, config=config)
 
 
 def run_demo(
@@ -218,7 +183,7 @@ def run_demo(
     t1 = time.perf_counter()
     scene = demo_scene(category, seed, view)
     t2 = time.perf_counter()
-    result = planner.plan(depth=scene.depth, K=scene.K, mask=scene.mask, T_robot_camera=scene.T_robot_camera)
+    result = planner.plan(scene.observation)
     t3 = time.perf_counter()
     if not planner.trained:
         say(f"WARNING: {UNTRAINED_NOTE}.")
@@ -236,7 +201,7 @@ def run_demo(
     files = result.save(out, metadata=meta)
     from pcfgrasp.visualization import display_transform, save_html, save_png
 
-    T_disp = display_transform(scene.T_robot_camera)
+    T_disp = display_transform(scene.observation.T_robot_camera)
     title = f"pcfgrasp demo: {scene.object_name} (robot frame)" + ("" if planner.trained else " - UNTRAINED")
     notes = [] if planner.trained else [UNTRAINED_NOTE]
     if png:

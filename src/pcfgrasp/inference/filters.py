@@ -2,8 +2,8 @@
 
 - :func:`score_filter` is PCF-Grasp's ScF (METHOD.md section 4), with the frame math done right (the
   authors' code applies R_rc transposed to mean-centred positions, METHOD.md section 5).
-- :class:`PandaIK` and :func:`reachability_filter` (beyond the paper) check that a Franka Panda arm can
-  reach the pre-grasp and grasp poses, by PyBullet inverse kinematics verified by forward kinematics.
+- :func:`reachability_filter` (beyond the paper) checks that a Franka Panda arm can reach the pre-grasp and
+  grasp poses, by the inverse kinematics of :class:`pcfgrasp.arm.PandaIK` verified by forward kinematics.
 - :func:`collision_filter` (beyond the paper) rejects grasps whose open hand, or its straight approach
   path, contains points of the observed scene cloud.
 - :func:`closing_filter` (beyond the paper) rejects grasps with (almost) no object points between the
@@ -20,63 +20,14 @@ from __future__ import annotations
 
 import math
 import time
-from typing import NamedTuple
 
 import numpy as np
-import torch
 from scipy.spatial import cKDTree
 
+from pcfgrasp.arm import PandaIK, pregrasp_poses
 from pcfgrasp.geometry.grasp import GRIPPER_DEPTH
-from pcfgrasp.geometry.transforms import matrix_to_quaternion
-from pcfgrasp.gripper import PANDA, T_GRIPPER_HAND, PandaGripper, panda_urdf_path
-
-# ----------------------------------------------------------------------------------------------- checks
-
-
-def _as_numpy(x: object, name: str) -> np.ndarray:
-    if isinstance(x, torch.Tensor):
-        x = x.detach().cpu().numpy()
-    try:
-        arr = np.asarray(x)
-    except Exception as exc:
-        raise ValueError(f"{name}: expected an array of numbers") from exc
-    if arr.dtype.kind not in "fiub":
-        raise ValueError(f"{name}: expected a numeric array, got dtype {arr.dtype}")
-    return arr.astype(np.float64)
-
-
-def check_poses(poses: object, name: str = "poses") -> np.ndarray:
-    """Return ``poses`` as an (M, 4, 4) float64 array of finite rigid transforms, or raise ValueError."""
-    arr = _as_numpy(poses, name)
-    if arr.ndim != 3 or arr.shape[1:] != (4, 4):
-        raise ValueError(f"{name}: expected shape (M, 4, 4), got {arr.shape}")
-    if not np.isfinite(arr).all():
-        raise ValueError(f"{name}: contains NaN or inf")
-    return arr
-
-
-def check_rigid(T: object, name: str, tol: float = 1e-4) -> np.ndarray:
-    """Return ``T`` as a (4, 4) float64 rigid transform (orthonormal rotation, det +1) or raise ValueError."""
-    arr = _as_numpy(T, name)
-    if arr.shape != (4, 4):
-        raise ValueError(f"{name}: expected a (4, 4) transform, got shape {arr.shape}")
-    if not np.isfinite(arr).all():
-        raise ValueError(f"{name}: contains NaN or inf")
-    R = arr[:3, :3]
-    if np.abs(R.T @ R - np.eye(3)).max() > tol or np.linalg.det(R) < 0:
-        raise ValueError(f"{name}: the rotation part is not a rotation matrix (R^T R != I or det < 0)")
-    if np.abs(arr[3] - [0, 0, 0, 1]).max() > tol:
-        raise ValueError(f"{name}: the last row must be [0, 0, 0, 1], got {arr[3].tolist()}")
-    return arr
-
-
-def _check_vector(x: object, name: str, m: int) -> np.ndarray:
-    arr = _as_numpy(x, name)
-    if arr.shape != (m,):
-        raise ValueError(f"{name}: expected shape ({m},), got {arr.shape}")
-    if not np.isfinite(arr).all():
-        raise ValueError(f"{name}: contains NaN or inf")
-    return arr
+from pcfgrasp.gripper import PANDA, PandaGripper
+from pcfgrasp.validation import as_array, check_poses, check_rigid, check_vector
 
 
 def _unit_xy(v: np.ndarray, eps: float = 1e-9) -> np.ndarray:
@@ -122,7 +73,7 @@ def direction_scores(
     """
     poses = check_poses(poses)
     T = check_rigid(T_robot_camera, "T_robot_camera")
-    base = _as_numpy(robot_base_xy, "robot_base_xy")
+    base = as_array(robot_base_xy, "robot_base_xy")
     if base.shape != (2,) or not np.isfinite(base).all():
         raise ValueError(f"robot_base_xy: expected a finite (2,) vector, got shape {base.shape}")
     if position not in ("base", "contact"):
@@ -162,305 +113,11 @@ def score_filter(
         (M,) float64 final scores.
     """
     poses = check_poses(poses)
-    s = _check_vector(scores, "scores", len(poses))
+    s = check_vector(scores, "scores", len(poses))
     return direction_scores(poses, T_robot_camera, robot_base_xy, position) * s
 
 
 # ------------------------------------------------------------------------------------------ reachability
-
-#: A comfortable Panda configuration (the "ready" pose of Franka's examples), radians: the IK's rest pose.
-PANDA_READY: np.ndarray = np.array([0.0, -math.pi / 4, 0.0, -3 * math.pi / 4, 0.0, math.pi / 2, math.pi / 4])
-
-
-class IKSolution(NamedTuple):
-    """Result of :meth:`PandaIK.solve`.
-
-    Attributes:
-        ok: the solution reaches the target within the tolerances and respects the joint limits.
-        joints: (7,) arm joint angles in radians (the best attempt, also when not ``ok``).
-        position_error: hand position error in metres, by forward kinematics.
-        orientation_error: hand orientation error in radians, by forward kinematics.
-    """
-
-    ok: bool
-    joints: np.ndarray
-    position_error: float
-    orientation_error: float
-
-
-def _quat_angle(q1: np.ndarray, q2: np.ndarray) -> float:
-    d = min(1.0, abs(float(np.dot(q1, q2)) / (np.linalg.norm(q1) * np.linalg.norm(q2))))
-    return 2.0 * math.acos(d)
-
-
-class PandaIK:
-    """Inverse kinematics of the Franka Panda arm (PyBullet, DIRECT mode, no GUI), verified by FK.
-
-    The arm is ``pybullet_data/franka_panda/panda.urdf`` with a fixed base at the origin: the solver's
-    world frame is the robot base frame (``panda_link0``). Targets are gripper poses (ACRONYM gripper
-    frame); the URDF link ``panda_hand`` is ``T_base_gripper @ T_GRIPPER_HAND`` (a +90 degree turn about z,
-    same origin).
-
-    Each :meth:`solve` tries seeds (the given seed, the rest pose, then random configurations): from each
-    seed one null-space IK call (joint limits, ranges and the seed as rest pose) followed by up to
-    ``refinements`` plain damped-least-squares calls, each with ``max_iterations`` iterations and
-    ``residual_threshold``, restarting from the previous result; joints outside their limits are wrapped
-    by +-2 pi where that brings them inside. The result is verified by forward kinematics (the URDF link
-    frame, ``getLinkState`` items 4-5: PyBullet's IK targets that frame, not the link's centre of mass,
-    which for ``panda_hand`` sits 0.04 m further along z) and accepted when the position error is below
-    ``position_tolerance``, the orientation error below ``orientation_tolerance`` and all joints are within
-    limits.
-
-    Measured (200 targets of each kind, one CPU core): PyBullet's defaults (one
-    ``calculateInverseKinematics`` call, 20 iterations, from the rest pose) leave a median position error
-    of 104 mm on poses of random joint configurations and 86 mm on tabletop grasps (0 % within 5 mm /
-    3 deg). These settings: median 0.02 mm / 0.01 mm, 99 % solved, 13 / 4 ms per pose. Note that
-    verifying against ``getLinkState`` items 0-1 (the centre of mass) instead of 4-5 adds a constant 40 mm
-    "error" to every exact solution.
-
-    Use as a context manager or call :meth:`close` to free the PyBullet client.
-
-    Args:
-        urdf_path: Panda URDF; default the one in ``pybullet_data``.
-        max_iterations: iterations per PyBullet IK call (>= 100).
-        residual_threshold: PyBullet's convergence threshold.
-        refinements: plain IK calls after the null-space call, per seed.
-        restarts: seeds tried per target (the first is the rest pose or the given seed).
-        position_tolerance: accepted hand position error, metres.
-        orientation_tolerance: accepted orientation error, radians.
-        rest_pose: (7,) rest configuration, radians.
-        seed: seed of the random restart configurations.
-    """
-
-    def __init__(
-        self,
-        urdf_path: str | None = None,
-        max_iterations: int = 200,
-        residual_threshold: float = 1e-5,
-        refinements: int = 10,
-        restarts: int = 8,
-        position_tolerance: float = 0.005,
-        orientation_tolerance: float = math.radians(3.0),
-        rest_pose: np.ndarray | None = None,
-        seed: int = 0,
-    ) -> None:
-        import pybullet as p
-
-        for name, v in (("max_iterations", max_iterations), ("restarts", restarts)):
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ValueError(f"{name}: expected a positive integer, got {v!r}")
-        if isinstance(refinements, bool) or not isinstance(refinements, int) or refinements < 0:
-            raise ValueError(f"refinements: expected a non-negative integer, got {refinements!r}")
-        for name, v in (
-            ("residual_threshold", residual_threshold),
-            ("position_tolerance", position_tolerance),
-            ("orientation_tolerance", orientation_tolerance),
-        ):
-            if not math.isfinite(v) or v <= 0:
-                raise ValueError(f"{name}: expected a positive number, got {v!r}")
-        self._p = p
-        self.max_iterations = int(max_iterations)
-        self.residual_threshold = float(residual_threshold)
-        self.refinements = int(refinements)
-        self.restarts = int(restarts)
-        self.position_tolerance = float(position_tolerance)
-        self.orientation_tolerance = float(orientation_tolerance)
-        self._rng = np.random.default_rng(seed)
-        self._client = p.connect(p.DIRECT)
-        try:
-            self._robot = p.loadURDF(
-                urdf_path or panda_urdf_path(), useFixedBase=True, physicsClientId=self._client
-            )
-            n = p.getNumJoints(self._robot, physicsClientId=self._client)
-            infos = [p.getJointInfo(self._robot, j, physicsClientId=self._client) for j in range(n)]
-            names = {info[12].decode(): j for j, info in enumerate(infos)}
-            if "panda_hand" not in names:
-                raise ValueError(f"urdf_path: no link named 'panda_hand' in {urdf_path or panda_urdf_path()}")
-            self.hand_link = names["panda_hand"]
-            self._movable = [j for j, info in enumerate(infos) if info[2] != p.JOINT_FIXED]
-            self._arm = [j for j in self._movable if infos[j][1].decode().startswith("panda_joint")][:7]
-            if len(self._arm) != 7:
-                raise ValueError("urdf_path: expected the 7 revolute joints panda_joint1..7")
-            self.lower = np.array([infos[j][8] for j in self._arm])
-            self.upper = np.array([infos[j][9] for j in self._arm])
-            self._fingers = [j for j in self._movable if j not in self._arm]
-            self._flo = [infos[j][8] for j in self._fingers]
-            self._fhi = [infos[j][9] for j in self._fingers]
-        except Exception:
-            p.disconnect(self._client)
-            raise
-        rest = PANDA_READY if rest_pose is None else np.asarray(rest_pose, dtype=np.float64)
-        if rest.shape != (7,) or not np.isfinite(rest).all():
-            raise ValueError(f"rest_pose: expected 7 finite joint angles, got shape {rest.shape}")
-        self.rest_pose = rest
-        for j, hi in zip(self._fingers, self._fhi, strict=True):
-            p.resetJointState(self._robot, j, hi, physicsClientId=self._client)
-
-    # -- lifecycle
-    def close(self) -> None:
-        """Disconnect the PyBullet client (idempotent)."""
-        if getattr(self, "_client", None) is not None:
-            try:
-                self._p.disconnect(self._client)
-            except Exception:  # already disconnected
-                pass
-            self._client = None
-
-    def __enter__(self) -> PandaIK:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-    def __del__(self) -> None:
-        self.close()
-
-    # -- kinematics
-    def _set(self, q: np.ndarray) -> None:
-        for j, v in zip(self._arm, q, strict=True):
-            self._p.resetJointState(self._robot, j, float(v), physicsClientId=self._client)
-
-    def _hand_pose(self) -> tuple[np.ndarray, np.ndarray]:
-        s = self._p.getLinkState(
-            self._robot, self.hand_link, computeForwardKinematics=True, physicsClientId=self._client
-        )
-        return np.array(s[4]), np.array(s[5])
-
-    def forward(self, joints: np.ndarray) -> np.ndarray:
-        """(4, 4) gripper pose ``T_base_gripper`` (ACRONYM gripper frame) for (7,) joint angles in radians."""
-        if self._client is None:
-            raise RuntimeError("PandaIK: the PyBullet client is closed")
-        q = np.asarray(joints, dtype=np.float64)
-        if q.shape != (7,) or not np.isfinite(q).all():
-            raise ValueError(f"joints: expected 7 finite joint angles, got shape {q.shape}")
-        self._set(q)
-        pos, quat = self._hand_pose()
-        T_base_hand = np.eye(4)
-        T_base_hand[:3, :3] = np.array(self._p.getMatrixFromQuaternion(quat.tolist())).reshape(3, 3)
-        T_base_hand[:3, 3] = pos
-        return T_base_hand @ np.linalg.inv(T_GRIPPER_HAND)
-
-    def random_joints(self, rng: np.random.Generator | None = None) -> np.ndarray:
-        """(7,) joint angles uniformly inside the joint limits."""
-        return (rng or self._rng).uniform(self.lower, self.upper)
-
-    def within_limits(self, joints: np.ndarray, tol: float = 1e-6) -> bool:
-        """True if every arm joint lies within its limits (radians)."""
-        q = np.asarray(joints)
-        return bool(np.all(q >= self.lower - tol) and np.all(q <= self.upper + tol))
-
-    def _wrap(self, q: np.ndarray) -> np.ndarray:
-        q = q.copy()
-        for k in range(7):
-            for shift in (-2 * math.pi, 2 * math.pi):
-                inside = self.lower[k] <= q[k] <= self.upper[k]
-                if not inside and self.lower[k] <= q[k] + shift <= self.upper[k]:
-                    q[k] += shift
-        return q
-
-    def _ik(self, pos: list[float], quat: list[float], rest: np.ndarray | None) -> np.ndarray:
-        p = self._p
-        kwargs: dict = {}
-        if rest is not None:
-            n_f = len(self._fingers)
-            kwargs = dict(
-                lowerLimits=[*self.lower, *self._flo],
-                upperLimits=[*self.upper, *self._fhi],
-                jointRanges=[*(self.upper - self.lower), *(np.array(self._fhi) - self._flo)],
-                restPoses=[*rest, *self._fhi[:n_f]],
-            )
-        sol = p.calculateInverseKinematics(
-            self._robot,
-            self.hand_link,
-            pos,
-            quat,
-            maxNumIterations=self.max_iterations,
-            residualThreshold=self.residual_threshold,
-            physicsClientId=self._client,
-            **kwargs,
-        )
-        # the solution lists the movable joints in index order: the 7 arm joints come first
-        order = {j: i for i, j in enumerate(self._movable)}
-        return np.array([sol[order[j]] for j in self._arm])
-
-    def _errors(self, pos: np.ndarray, quat: np.ndarray) -> tuple[float, float]:
-        pp, qq = self._hand_pose()
-        return float(np.linalg.norm(pp - pos)), _quat_angle(qq, quat)
-
-    def _descend(
-        self, seed: np.ndarray, pos: np.ndarray, quat: np.ndarray, clamp: bool
-    ) -> tuple[np.ndarray, float, float]:
-        """One null-space IK call from ``seed``, then plain refinements; returns (q, pos err, orn err)."""
-        pos_l, quat_l = pos.tolist(), quat.tolist()
-
-        def fix(q: np.ndarray) -> np.ndarray:
-            q = self._wrap(q)
-            return np.clip(q, self.lower, self.upper) if clamp else q
-
-        self._set(seed)
-        q = fix(self._ik(pos_l, quat_l, rest=seed))
-        self._set(q)
-        pe, oe = self._errors(pos, quat)
-        for _ in range(self.refinements):
-            if pe < 1e-4 and oe < 1e-3:
-                break
-            q = fix(self._ik(pos_l, quat_l, rest=None))
-            self._set(q)
-            pe, oe = self._errors(pos, quat)
-        return q, pe, oe
-
-    def solve(self, T_base_gripper: np.ndarray, seed: np.ndarray | None = None) -> IKSolution:
-        """Joint angles that put the gripper at ``T_base_gripper``.
-
-        Args:
-            T_base_gripper: (4, 4) gripper pose in the robot base frame (ACRONYM gripper frame).
-            seed: optional (7,) joint angles tried first (e.g. the pre-grasp solution).
-
-        Returns:
-            :class:`IKSolution` ``(ok, joints, position_error, orientation_error)``: the first attempt
-            within a tenth of the tolerances, else the most accurate acceptable one, else (``ok`` False)
-            the attempt with the smallest error.
-        """
-        if self._client is None:
-            raise RuntimeError("PandaIK: the PyBullet client is closed")
-        T = check_rigid(T_base_gripper, "T_base_gripper")
-        T_hand = T @ T_GRIPPER_HAND
-        pos = T_hand[:3, 3]
-        q_xyzw = np.asarray(matrix_to_quaternion(T_hand[:3, :3]), dtype=np.float64)
-        seeds = []
-        if seed is not None:
-            s = np.asarray(seed, dtype=np.float64)
-            if s.shape != (7,) or not np.isfinite(s).all():
-                raise ValueError(f"seed: expected 7 finite joint angles, got shape {s.shape}")
-            seeds.append(s)
-        seeds.append(self.rest_pose)
-        while len(seeds) < self.restarts + (seed is not None):
-            seeds.append(self.random_joints())
-        best: IKSolution | None = None
-        for s in seeds:
-            q, pe, oe = self._descend(s, pos, q_xyzw, clamp=False)
-            if not self.within_limits(q) and pe < self.position_tolerance:
-                # accurate but outside the limits: retry from the clipped solution, clipping every step
-                q, pe, oe = self._descend(np.clip(q, self.lower, self.upper), pos, q_xyzw, clamp=True)
-            ok = pe < self.position_tolerance and oe < self.orientation_tolerance and self.within_limits(q)
-            cand = IKSolution(bool(ok), q, pe, oe)
-            if ok and pe < 0.1 * self.position_tolerance and oe < 0.1 * self.orientation_tolerance:
-                return cand  # converged: no need to try more seeds
-            if best is None or (ok, -(pe + 0.1 * oe)) > (
-                best.ok,
-                -(best.position_error + 0.1 * best.orientation_error),
-            ):
-                best = cand
-        assert best is not None
-        return best
-
-
-def pregrasp_poses(poses: np.ndarray, offset: float = 0.1) -> np.ndarray:
-    """(M, 4, 4) poses moved back by ``offset`` metres along their own -z (against the approach)."""
-    poses = check_poses(poses)
-    out = poses.copy()
-    out[:, :3, 3] -= offset * poses[:, :3, 2]
-    return out
 
 
 def reachability_filter(
@@ -606,10 +263,10 @@ def _grasp_inputs(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Validated ``(poses (M, 4, 4), openings (M,) clipped into [0, max_opening], points (P, 3))``."""
     poses = check_poses(poses)
-    op = _check_vector(openings, "openings", len(poses))
+    op = check_vector(openings, "openings", len(poses))
     if (op < -1e-9).any():
         raise ValueError("openings: expected non-negative openings in metres")
-    pts = _as_numpy(points, name)
+    pts = as_array(points, name)
     if pts.ndim != 2 or pts.shape[1] != 3:
         raise ValueError(f"{name}: expected shape (P, 3), got {pts.shape}")
     if not np.isfinite(pts).all():

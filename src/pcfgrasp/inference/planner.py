@@ -1,4 +1,4 @@
-"""The grasp planner: object points (or depth + K + mask) in, ranked Panda grasps out.
+"""The grasp planner: an observation (object points, or depth + K + mask) in, ranked Panda grasps out.
 
 :class:`GraspPlanner` wires the pieces of :mod:`pcfgrasp.inference` around one loaded network
 (METHOD.md sections 1 and 4):
@@ -23,30 +23,19 @@ Frames: ``camera`` is the OpenCV camera frame of the input (x right, y down, z f
 robot base frame, reached with ``T_robot_camera`` (the camera pose in the robot frame: ``p_r = R p_c +
 t``). Gripper frame: ACRONYM Panda (origin at the hand base, +z approach, +x closing). Units: metres.
 
-Weights (:meth:`GraspPlanner.from_pretrained`): package data, flat files in ``pcfgrasp/weights/``
-(the package-data globs ``weights/*.safetensors`` and ``weights/*.json``)::
-
-    weights/<name>_grasp.safetensors        the grasp network (pcfgrasp.models.save_model; it contains
-    weights/<name>_grasp.json               its frozen completion network) and its config (for people)
-    weights/<name>_completion.safetensors   optional: a completion network (PCN) whose weights replace
-    weights/<name>_completion.json          the ones stored in the grasp network
-
-``weights_dir`` (or the environment variable ``PCFGRASP_WEIGHTS_DIR``) points at another folder with the
-same layout. Loaded networks are cached per (file, modification time, device), so a second
-``from_pretrained`` call does not read the files again; every :meth:`GraspPlanner.plan` call reuses the
-planner's network. :meth:`GraspPlanner.from_checkpoint` opens any checkpoint of
-:func:`pcfgrasp.models.save_model` or a training run directory; :meth:`GraspPlanner.random_init` builds an
+Weights (:meth:`GraspPlanner.from_pretrained`): the shipped weights of :mod:`pcfgrasp.models.pretrained`
+(package data in ``pcfgrasp/weights/``, or another folder with the same layout). Loaded networks are
+cached per (file, modification time, device), so a second ``from_pretrained`` call does not read the
+files again; every :meth:`GraspPlanner.plan` call reuses the planner's network.
+:meth:`GraspPlanner.from_checkpoint` opens any checkpoint of :func:`pcfgrasp.models.save_model` or a
+training run directory; :meth:`GraspPlanner.random_init` builds an
 untrained network, for tests and benchmarks only (its grasps are meaningless).
 """
 
 from __future__ import annotations
 
-import dataclasses
-import math
-import os
 import time
-from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -54,23 +43,13 @@ import numpy as np
 import torch
 from torch import nn
 
+from pcfgrasp.arm import PandaIK
 from pcfgrasp.camera import Intrinsics
-from pcfgrasp.errors import PcfgraspError
 from pcfgrasp.geometry import MAX_OPENING
-from pcfgrasp.inference.filters import (
-    HAND_MODELS,
-    check_rigid,
-    closing_filter,
-    collision_filter,
-    reachability_filter,
-    score_filter,
-)
-from pcfgrasp.inference.preprocess import (
-    PreprocessConfig,
-    prepare_points,
-    uncenter_poses,
-    view_points,
-)
+from pcfgrasp.inference.config import PlannerConfig
+from pcfgrasp.inference.filters import closing_filter, collision_filter, reachability_filter, score_filter
+from pcfgrasp.inference.preprocess import prepare_points, uncenter_poses
+from pcfgrasp.inference.result import PlanResult
 from pcfgrasp.inference.select import DEFAULT_THRESHOLD, select_grasps
 from pcfgrasp.models import (
     GraspNet,
@@ -80,348 +59,28 @@ from pcfgrasp.models import (
     build_model,
     load_model,
     prepare_for_inference,
-    read_config,
 )
-from pcfgrasp.models.grasp_net import decode_grasps
+from pcfgrasp.models.pretrained import (
+    WeightsNotFoundError,
+    load_pretrained,
+    pretrained_files,
+    resolve_model_checkpoint,
+)
+from pcfgrasp.observation import Observation
+from pcfgrasp.validation import check_int, check_rigid
 
-__all__ = [
-    "PRECISIONS",
-    "STAGES",
-    "GraspPlanner",
-    "PlanResult",
-    "PlannerConfig",
-    "WeightsNotFoundError",
-    "lazy_select",
-    "pretrained_paths",
-    "weights_dir",
-]
+__all__ = ["STAGES", "UNTRAINED_NOTE", "GraspPlanner", "lazy_select", "load_planner"]
 
-#: Numeric precisions of the network: fp32, bf16 autocast, or bf16 where the device supports it.
-PRECISIONS: tuple[str, ...] = ("fp32", "bf16", "auto")
 #: Stages timed by :meth:`GraspPlanner.plan` (milliseconds in :attr:`PlanResult.timings`).
 STAGES: tuple[str, ...] = (
     "input", "fps", "completion", "first_layer", "backbone", "heads", "decode", "filters", "total",
 )
 
-_TRAIN_HINT = (
-    "train them with `pcfgrasp data generate DATA` and `pcfgrasp train` (the completion network first, "
-    "then the grasp network), then save the grasp network with pcfgrasp.models.save_model as "
-    "{path}; or pass a checkpoint explicitly (GraspPlanner.from_checkpoint / --checkpoint)"
+#: What every report of a planner with random weights says.
+UNTRAINED_NOTE: str = (
+    "UNTRAINED: random network weights (--allow-untrained); the pipeline runs but these grasps are "
+    "meaningless"
 )
-
-
-class WeightsNotFoundError(PcfgraspError, FileNotFoundError):
-    """The named pretrained weights are not installed; the message says where they were expected."""
-
-
-# ------------------------------------------------------------------------------------------------ config
-
-
-def _check_pos_int(value: object, name: str, allow_zero: bool = False) -> int:
-    lowest = 0 if allow_zero else 1
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < lowest:
-        kind = "non-negative" if allow_zero else "positive"
-        raise ValueError(f"{name}: expected a {kind} integer, got {value!r}")
-    return int(value)
-
-
-def _check_float(value: object, name: str, lo: float | None = None, what: str = "a number") -> float:
-    try:
-        v = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name}: expected {what}, got {value!r}") from exc
-    if not math.isfinite(v) or (lo is not None and v < lo):
-        raise ValueError(f"{name}: expected {what}, got {value!r}")
-    return v
-
-
-#: ``PlannerConfig.opening`` choices.
-OPENINGS = ("full", "predicted", "auto")
-
-
-@dataclass(frozen=True)
-class PlannerConfig:
-    """Settings of :class:`GraspPlanner` (validated; lengths in metres).
-
-    Attributes:
-        preprocess: depth back-projection, outlier removal and FPS settings
-            (:class:`~pcfgrasp.inference.preprocess.PreprocessConfig`); its ``n_points`` must equal the
-            network's ``num_points`` (1024).
-        precision: ``"auto"`` (default: bf16 autocast where the device supports bf16 natively, else
-            fp32), ``"fp32"`` or ``"bf16"`` (the device must support it). bf16 moved scores by at most 2e-4
-            and kept every width bin (``pcfgrasp bench models``); the simulated experiments run it. The point
-            geometry always stays fp32.
-        max_grasps: hard limit on the number of grasps returned (>= 1).
-        score_threshold: the spread-out stage takes grasps whose final score is above this
-            (Contact-GraspNet: 0.23).
-        min_distance: optional minimum spacing of the spread-out contacts, metres.
-        max_spread: how many grasps the spread-out stage may take (default ``max_grasps``).
-        fill_threshold: grasps that fill up to ``max_grasps`` after the spread-out stage must score above
-            this; ``None`` allows any score (Contact-GraspNet fills with the best remaining).
-        score_filter: apply the paper's score filter (METHOD.md section 4) when a ``T_robot_camera`` is
-            given: final score = ``sigmoid(A . a_hat) * score``.
-        robot_base_xy: (x, y) of the robot base origin in the robot frame, for the score filter (use it
-            when ``T_robot_camera`` is given in a frame whose origin is not the arm's base).
-        score_position: which point of a grasp the score filter's ``A`` starts from: ``"base"`` (the pose
-            translation, the paper's grasp origin) or ``"contact"`` (the finger-pad centre).
-        opening: the commanded finger opening of every grasp, which a robot should open to before the
-            approach: ``"full"`` (0.08 m, default; the collision filter checks the hand both fully open
-            and at the predicted opening), ``"predicted"`` (``min(width + 0.005, 0.08)`` from the width
-            head, as Contact-GraspNet and the paper; the collision filter checks that opening) or
-            ``"auto"`` (per grasp: fully open where the fully open hand is collision-free, else the
-            predicted opening; the predicted opening must be free either way; without the collision
-            filter the same as ``"full"``). Not in
-            the paper: in the simulated Table I, opening fully raised success from 24 to 37 % (pcf) and
-            25 to 42 % (pointnet) on the same 100 scenes, because the width head often predicts too narrow
-            a width (41 % of positive points get their label's width bin on validation views); the
-            predicted width is still returned in ``widths``.
-        collision: reject grasps whose open hand or straight approach path holds scene points
-            (:func:`~pcfgrasp.inference.filters.collision_filter`). The scene is the ``scene_points`` given
-            to :meth:`GraspPlanner.plan`, else every valid depth pixel (depth input), else the object points.
-        collision_approach: approach path length checked by the collision filter, metres.
-        collision_margin: clearance added around the hand boxes, metres.
-        collision_min_points: scene points that make a collision (tolerates isolated depth noise).
-        collision_max_points: the scene cloud is reduced to a random subset of this many points first.
-        collision_hand: the collision filter's hand body: ``"box"`` (the bounds of the hand's collision
-            mesh) or ``"hull"`` (its convex hull, about 60 % of the box's volume;
-            :func:`~pcfgrasp.inference.filters.collision_counts`).
-        closing_min_points: reject grasps with fewer than this many observed object points between the
-            open fingers at the commanded opening (:func:`~pcfgrasp.inference.filters.closing_filter`: the
-            hand would close on nothing); 0 turns the check off. Not in the paper.
-        reachability: reject grasps the Panda cannot reach (IK of pre-grasp and grasp, verified by forward
-            kinematics; :func:`~pcfgrasp.inference.filters.reachability_filter`). Needs ``T_robot_camera``.
-        pregrasp_offset: pre-grasp distance behind the grasp along -approach, metres.
-        max_filter_checks: at most this many grasps are checked by the collision and reachability filters
-            per call (they run lazily on the selected grasps, see the module docstring).
-        seed: seed of the random subsampling of huge clouds (input and collision scene).
-    """
-
-    preprocess: PreprocessConfig = field(default_factory=PreprocessConfig)
-    precision: str = "auto"
-    max_grasps: int = 50
-    score_threshold: float = DEFAULT_THRESHOLD
-    min_distance: float | None = None
-    max_spread: int | None = None
-    fill_threshold: float | None = None
-    score_filter: bool = True
-    robot_base_xy: tuple[float, float] = (0.0, 0.0)
-    score_position: str = "base"
-    opening: str = "full"
-    collision: bool = False
-    collision_approach: float = 0.1
-    collision_margin: float = 0.002
-    collision_min_points: int = 3
-    collision_max_points: int = 20_000
-    collision_hand: str = "box"
-    closing_min_points: int = 0
-    reachability: bool = False
-    pregrasp_offset: float = 0.1
-    max_filter_checks: int = 256
-    seed: int = 0
-
-    def __post_init__(self) -> None:
-        if isinstance(self.preprocess, Mapping):
-            object.__setattr__(self, "preprocess", PreprocessConfig(**self.preprocess))
-        if not isinstance(self.preprocess, PreprocessConfig):
-            raise ValueError(
-                f"preprocess: expected a PreprocessConfig, got {type(self.preprocess).__name__}"
-            )
-        if self.precision not in PRECISIONS:
-            raise ValueError(f"precision: expected one of {', '.join(PRECISIONS)}, got {self.precision!r}")
-        _check_pos_int(self.max_grasps, "max_grasps")
-        object.__setattr__(self, "score_threshold", _check_float(self.score_threshold, "score_threshold"))
-        if self.min_distance is not None:
-            object.__setattr__(
-                self, "min_distance",
-                _check_float(self.min_distance, "min_distance", 0.0, "a non-negative distance in metres"),
-            )
-        if self.max_spread is not None:
-            _check_pos_int(self.max_spread, "max_spread", allow_zero=True)
-        if self.fill_threshold is not None:
-            object.__setattr__(self, "fill_threshold", _check_float(self.fill_threshold, "fill_threshold"))
-        for name in ("score_filter", "collision", "reachability"):
-            if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"{name}: expected True or False, got {getattr(self, name)!r}")
-        try:
-            bx, by = (float(v) for v in self.robot_base_xy)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"robot_base_xy: expected (x, y) in metres, got {self.robot_base_xy!r}") from exc
-        if not (math.isfinite(bx) and math.isfinite(by)):
-            raise ValueError(f"robot_base_xy: expected finite (x, y) in metres, got {self.robot_base_xy!r}")
-        object.__setattr__(self, "robot_base_xy", (bx, by))
-        if self.opening not in OPENINGS:
-            raise ValueError(f"opening: expected one of {', '.join(OPENINGS)}, got {self.opening!r}")
-        if self.score_position not in ("base", "contact"):
-            raise ValueError(f"score_position: expected 'base' or 'contact', got {self.score_position!r}")
-        for name in ("collision_approach", "collision_margin", "pregrasp_offset"):
-            object.__setattr__(
-                self, name, _check_float(getattr(self, name), name, 0.0, "a non-negative distance in metres")
-            )
-        _check_pos_int(self.collision_min_points, "collision_min_points")
-        _check_pos_int(self.collision_max_points, "collision_max_points")
-        if self.collision_hand not in HAND_MODELS:
-            raise ValueError(
-                f"collision_hand: expected one of {', '.join(HAND_MODELS)}, got {self.collision_hand!r}"
-            )
-        _check_pos_int(self.closing_min_points, "closing_min_points", allow_zero=True)
-        _check_pos_int(self.max_filter_checks, "max_filter_checks")
-        _check_pos_int(self.seed, "seed", allow_zero=True)
-
-    def replace(self, **changes: Any) -> PlannerConfig:
-        """A copy with some fields changed (validated again)."""
-        return dataclasses.replace(self, **changes)
-
-
-# ------------------------------------------------------------------------------------------------ result
-
-
-@dataclass
-class PlanResult:
-    """Planned grasps, best first (index 0 has the highest final score).
-
-    All arrays are float64 NumPy arrays in the camera frame of the input unless stated; ``M`` is the number
-    of grasps returned (``M <= PlannerConfig.max_grasps``; 0 when nothing passed the filters).
-
-    Attributes:
-        poses: (M, 4, 4) gripper poses ``T_camera_gripper`` (ACRONYM Panda gripper frame).
-        widths: (M,) predicted contact widths (distance between the two contacts), metres.
-        openings: (M,) commanded finger openings, metres: 0.08 (``PlannerConfig.opening='full'``),
-            ``min(width + 0.005, 0.08)`` (``'predicted'``) or either, per grasp (``'auto'``).
-        scores: (M,) network grasp scores (probabilities).
-        final_scores: (M,) scores after the score filter (equal to ``scores`` without one).
-        contacts: (M, 3) the grasp contact points (the network points the grasps were predicted at).
-        points: (N, 3) the network's input points (1024 FPS samples of the object), camera frame.
-        completion: (C, 3) the completed object points, camera frame (``None`` for the ``pointnet``
-            variant, which has no completion network).
-        mean: (3,) the centre of ``points`` (the network works in the frame ``camera - mean``).
-        indices: (M,) int64 indices of the grasps into the network's per-point arrays (``points``).
-        poses_robot: (M, 4, 4) the same poses in the robot base frame, or ``None`` without
-            ``T_robot_camera``.
-        T_robot_camera: (4, 4) camera pose in the robot base frame, or ``None``.
-        joints: (M, 7) Panda joint angles (radians) of the grasp poses when the reachability filter ran,
-            else ``None``.
-        timings: milliseconds per stage (see :data:`STAGES`).
-        info: counts and settings: ``n_input_points``, ``n_candidates`` (network grasps), ``n_checked``
-            (grasps the lazy filters checked), ``n_collisions``, ``n_unreachable``, ``precision``,
-            ``trained`` (False for random weights), ``weights`` (where they came from).
-    """
-
-    poses: np.ndarray
-    widths: np.ndarray
-    openings: np.ndarray
-    scores: np.ndarray
-    final_scores: np.ndarray
-    contacts: np.ndarray
-    points: np.ndarray
-    completion: np.ndarray | None
-    mean: np.ndarray
-    indices: np.ndarray
-    poses_robot: np.ndarray | None = None
-    T_robot_camera: np.ndarray | None = None
-    joints: np.ndarray | None = None
-    timings: dict[str, float] = field(default_factory=dict)
-    info: dict[str, Any] = field(default_factory=dict)
-
-    def __len__(self) -> int:
-        return len(self.poses)
-
-    @property
-    def best(self) -> np.ndarray | None:
-        """(4, 4) the best grasp's camera-frame pose, or ``None`` when there is none."""
-        return self.poses[0] if len(self.poses) else None
-
-    @property
-    def approaches(self) -> np.ndarray:
-        """(M, 3) unit approach directions (the poses' z columns), camera frame."""
-        return self.poses[:, :3, 2]
-
-    def save(
-        self,
-        out_dir: str | Path,
-        name: str = "grasps",
-        formats: Sequence[str] = ("json", "npz", "graspnet"),
-        metadata: Mapping[str, Any] | None = None,
-    ) -> dict[str, Path]:
-        """Write the grasps (:func:`pcfgrasp.inference.io.write_results`) and ``<name>_cloud.npz``.
-
-        The JSON file has every grasp as a 4x4 matrix and as position + quaternion (xyzw), with width,
-        opening, score and final score, in the camera frame and (with ``T_robot_camera``) the robot frame;
-        the NPZ file has the same arrays; ``<name>_graspnet.npy`` is a GraspNet-API ``GraspGroup`` array
-        (camera frame, final scores). ``<name>_cloud.npz`` holds ``points``, ``completion`` and ``mean``.
-
-        Returns:
-            ``{"json" | "npz" | "graspnet" | "cloud": path}``.
-        """
-        from pcfgrasp.inference.io import write_results
-
-        meta = {"timings_ms": self.timings, **_jsonable(self.info), **dict(metadata or {})}
-        written = write_results(
-            out_dir, self.poses, self.scores, self.widths, final_scores=self.final_scores,
-            contacts=self.contacts, T_robot_camera=self.T_robot_camera, name=name, formats=formats,
-            metadata=meta,
-        )
-        cloud = Path(out_dir) / f"{name}_cloud.npz"
-        arrays = {"points": self.points, "mean": self.mean}
-        if self.completion is not None:
-            arrays["completion"] = self.completion
-        np.savez(cloud, **arrays)
-        written["cloud"] = cloud
-        return written
-
-    def table(self, k: int = 10) -> str:
-        """A text table of the ``k`` best grasps (camera-frame positions in metres, approach direction)."""
-        robot = self.poses_robot is not None
-        head = f"{'rank':>4} {'final':>6} {'score':>6} {'width':>6}  {'position (camera) m':>24}  " \
-               f"{'approach (camera)':>21}"
-        if robot:
-            head += f"  {'position (robot) m':>24}"
-        lines = [head, "-" * len(head)]
-        for i in range(min(int(k), len(self))):
-            p, a = self.poses[i, :3, 3], self.poses[i, :3, 2]
-            row = (f"{i:>4} {self.final_scores[i]:6.3f} {self.scores[i]:6.3f} {self.widths[i]:6.3f}  "
-                   f"{p[0]:+7.3f} {p[1]:+7.3f} {p[2]:+7.3f}  {a[0]:+6.2f} {a[1]:+6.2f} {a[2]:+6.2f}")
-            if robot:
-                q = self.poses_robot[i, :3, 3]  # type: ignore[index]
-                row += f"  {q[0]:+7.3f} {q[1]:+7.3f} {q[2]:+7.3f}"
-            lines.append(row)
-        if not len(self):
-            lines.append("(no grasp passed the filters)")
-        return "\n".join(lines)
-
-
-def _jsonable(info: Mapping[str, Any]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for k, v in info.items():
-        if isinstance(v, (np.integer, np.floating)):
-            v = v.item()
-        if isinstance(v, (str, int, float, bool)) or v is None:
-            out[k] = v
-    return out
-
-
-# ----------------------------------------------------------------------------------------------- weights
-
-
-def weights_dir(path: str | Path | None = None) -> Path:
-    """The pretrained-weights folder: ``path``, else ``$PCFGRASP_WEIGHTS_DIR``, else ``pcfgrasp/weights``."""
-    if path is not None:
-        return Path(path).expanduser()
-    env = os.environ.get("PCFGRASP_WEIGHTS_DIR")
-    if env:
-        return Path(env).expanduser()
-    return Path(__file__).resolve().parent.parent / "weights"
-
-
-def pretrained_paths(name: str = "default", directory: str | Path | None = None) -> dict[str, Path]:
-    """``{"grasp": <dir>/<name>_grasp.safetensors, "completion": <dir>/<name>_completion.safetensors}``.
-
-    The files need not exist (see :meth:`GraspPlanner.from_pretrained`).
-    """
-    if not isinstance(name, str) or not name or any(c in name for c in "/\\") or name.startswith("."):
-        raise ValueError(f"name: expected a plain weights name such as 'default', got {name!r}")
-    root = weights_dir(directory)
-    return {part: root / f"{name}_{part}.safetensors" for part in ("grasp", "completion")}
-
 
 _NETWORK_CACHE: dict[tuple[str, int, str, str], nn.Module] = {}
 
@@ -530,25 +189,12 @@ class GraspPlanner:
         Raises:
             WeightsNotFoundError: the weights are not installed (the message says how to get them).
         """
-        paths = pretrained_paths(name, weights_dir)
-        grasp = paths["grasp"]
-        if not grasp.is_file():
-            raise WeightsNotFoundError(
-                f"name: pretrained weights {name!r} are not installed (no {grasp}); "
-                + _TRAIN_HINT.format(path=grasp)
-            )
-        completion = paths["completion"] if paths["completion"].is_file() else None
-        if completion is None and getattr(read_config(grasp), "variant", "pointnet") != "pointnet":
-            # shipped grasp weights share the default completion network (saved without their own copy)
-            shared = pretrained_paths("default", weights_dir)["completion"]
-            completion = shared if shared.is_file() else None
+        grasp, completion = pretrained_files(name, weights_dir)
         dev = _resolve_device(device)
         stamp = grasp.stat().st_mtime_ns + (completion.stat().st_mtime_ns if completion else 0)
         key = (str(grasp.resolve()), stamp, str(completion), str(dev))
         if key not in _NETWORK_CACHE:
-            model = load_model(grasp, completion_checkpoint=completion)
-            if not isinstance(model, GraspNet):
-                raise ValueError(f"name: {grasp} is a completion network, not a grasp network")
+            model = load_pretrained(name, weights_dir)
             _NETWORK_CACHE[key] = prepare_for_inference(model, inplace=True).to(dev)
         return cls(_NETWORK_CACHE[key], config, dev, trained=True, source=f"pretrained:{name}")
 
@@ -572,12 +218,7 @@ class GraspPlanner:
         p = Path(path).expanduser()
         if not p.exists():
             raise FileNotFoundError(f"path: no such checkpoint: {p}")
-        try:
-            from pcfgrasp.training.checkpoint import resolve_model_checkpoint
-
-            p = resolve_model_checkpoint(p)
-        except ImportError:  # training extras absent: take the path as it is
-            pass
+        p = resolve_model_checkpoint(p)
         model = load_model(p, completion_checkpoint=completion_checkpoint)
         if not isinstance(model, GraspNet):
             raise ValueError(f"path: {p} holds a completion network, not a grasp network")
@@ -606,7 +247,7 @@ class GraspPlanner:
             **overrides: further :class:`GraspNetConfig` fields.
         """
         net_config = GraspNetConfig.preset(size, variant, **overrides)
-        _check_pos_int(seed, "seed", allow_zero=True)
+        check_int(seed, "seed", 0)
         state = torch.random.get_rng_state()
         try:
             torch.manual_seed(int(seed))
@@ -647,15 +288,13 @@ class GraspPlanner:
     def run_network(
         self, points: np.ndarray | torch.Tensor, timings: dict[str, float] | None = None
     ) -> dict[str, torch.Tensor | None]:
-        """Run the prepared network on centred points, stage by stage.
-
-        The stages are those of :meth:`GraspNet.forward` (completion, first layer, backbone, heads,
-        decoding), called one by one so that each can be timed.
+        """Run the prepared network on centred points (:meth:`GraspNet.forward`), timing its stages.
 
         Args:
             points: (N, 3) or (1, N, 3) centred object points, metres (``prepare_points``' output).
-            timings: if given, receives milliseconds per stage (``completion``, ``first_layer``,
-                ``backbone``, ``heads``, ``decode``); on CUDA the device is synchronised per stage.
+            timings: if given, receives milliseconds per stage of :data:`pcfgrasp.models.grasp_net.STAGES`
+                (``completion``, ``first_layer``, ``backbone``, ``heads``, ``decode``); on CUDA the device
+                is synchronised per stage.
 
         Returns:
             Float32 tensors on the planner's device, batch dimension dropped: ``points`` (N, 3) grasp
@@ -668,71 +307,36 @@ class GraspPlanner:
         if x.dim() != 3 or x.shape[0] != 1 or x.shape[-1] != 3:
             raise ValueError(f"points: expected shape (N, 3), got {tuple(x.shape)}")
         x = x.to(self.device)
-        net = self.network
         sync = torch.cuda.synchronize if self.device.type == "cuda" else (lambda: None)
-        t: dict[str, float] = {}
+        marks: list[tuple[str, float]] = []
+
+        def stage_done(name: str) -> None:
+            sync()
+            marks.append((name, time.perf_counter()))
+
         with torch.inference_mode(), autocast_context(self.bf16, self.device):
             t0 = time.perf_counter()
-            completion = net.complete(x)
-            sync()
-            t1 = time.perf_counter()
-            xyz0, feats0 = net.point_features(x, completion)
-            sync()
-            t2 = time.perf_counter()
-            feats = net.backbone(xyz0, feats0)
-            sync()
-            t3 = time.perf_counter()
-            baseline, approach, score_logits, width_logits = net.heads(feats)
-            sync()
-            t4 = time.perf_counter()
-            xyz0 = xyz0.float()
-            poses, _, width, opening = decode_grasps(xyz0, baseline, approach, width_logits)
-            score = torch.sigmoid(score_logits)
-            sync()
-            t5 = time.perf_counter()
-        t.update(completion=(t1 - t0) * 1e3, first_layer=(t2 - t1) * 1e3, backbone=(t3 - t2) * 1e3,
-                 heads=(t4 - t3) * 1e3, decode=(t5 - t4) * 1e3)
+            out = self.network(x, stage_hook=stage_done)
         if timings is not None:
-            timings.update(t)
+            for name, t1 in marks:
+                timings[name] = (t1 - t0) * 1e3
+                t0 = t1
         return {
-            "points": xyz0[0],
-            "completion": None if completion is None else completion[0].float(),
-            "baseline": baseline[0],
-            "approach": approach[0],
-            "score": score[0],
-            "width": width[0],
-            "opening": opening[0],
-            "poses": poses[0],
+            "points": out.points[0],
+            "completion": None if out.completion is None else out.completion[0],
+            "baseline": out.baseline[0],
+            "approach": out.approach[0],
+            "score": out.score[0],
+            "width": out.width[0],
+            "opening": out.opening[0],
+            "poses": out.poses[0],
         }
-
-    # -- inputs
-
-    def object_points(
-        self,
-        points: object = None,
-        *,
-        depth: np.ndarray | None = None,
-        K: np.ndarray | Intrinsics | None = None,
-        mask: np.ndarray | None = None,
-        segmap: np.ndarray | None = None,
-        segment_id: int | None = None,
-    ) -> tuple[np.ndarray, np.ndarray | None]:
-        """The object's camera-frame points from either input form (see :meth:`plan`).
-
-        Returns:
-            ``(object_points (N, 3), scene_points (P, 3) or None)`` in the camera frame, metres: the given
-            cloud as it is (validated by :func:`prepare_points` later), or the back-projected masked pixels
-            (float32); the scene points (every valid depth pixel in ``z_range``) only for depth input with
-            the collision filter on.
-        """
-        return view_points(points, depth=depth, K=K, mask=mask, segmap=segmap, segment_id=segment_id,
-                           config=self.config.preprocess, scene=self.config.collision)
 
     # -- planning
 
     def plan(
         self,
-        points: object = None,
+        observation: Observation | object = None,
         *,
         depth: np.ndarray | None = None,
         K: np.ndarray | Intrinsics | None = None,
@@ -745,12 +349,16 @@ class GraspPlanner:
     ) -> PlanResult:
         """Plan grasps on one object.
 
-        Give either ``points`` or ``depth`` + ``K`` + (``mask`` or ``segmap`` [+ ``segment_id``]).
+        Give an :class:`~pcfgrasp.observation.Observation`, or (a convenience that builds one) either
+        object ``points`` as the first argument or ``depth`` + ``K`` + (``mask`` or ``segmap`` [+
+        ``segment_id``]).
 
         Args:
-            points: (N, 3) object points in metres, camera frame of the view they were captured from
-                (N >= 64; any size: huge clouds are randomly subsampled first). ``z_range`` applies to
-                depth input only; a given cloud is used as it is (outlier removal, FPS, centring).
+            observation: an :class:`~pcfgrasp.observation.Observation` (then only ``max_grasps`` may be
+                given besides), or (N, 3) object points in metres, camera frame of the view they were
+                captured from (N >= 64; any size: huge clouds are randomly subsampled first).
+                ``z_range`` applies to depth input only; a given cloud is used as it is (outlier
+                removal, FPS, centring).
             depth: (H, W) depth image, metres times ``1 / config.preprocess.depth_scale``; 0 / NaN / inf
                 invalid.
             K: (3, 3) camera matrix (or :class:`~pcfgrasp.camera.Intrinsics`).
@@ -765,52 +373,48 @@ class GraspPlanner:
             max_grasps: overrides ``config.max_grasps`` for this call.
 
         Returns:
-            A :class:`PlanResult`, best grasp first.
+            A :class:`~pcfgrasp.inference.result.PlanResult`, best grasp first.
 
         Raises:
             ValueError: bad or unusable input (the message names the argument): wrong shapes, NaN / inf
                 points, an empty mask, no valid depth, fewer than 64 valid points, a non-rigid transform.
         """
+        k = self.config.max_grasps if max_grasps is None else check_int(max_grasps, "max_grasps")
+        keywords = (depth, K, mask, segmap, segment_id, T_robot_camera, scene_points)
+        if isinstance(observation, Observation):
+            if any(v is not None for v in keywords):
+                raise ValueError("observation: give an Observation or the keyword inputs, not both")
+            obs = observation
+        else:
+            if T_robot_camera is not None:
+                check_rigid(T_robot_camera, "T_robot_camera")  # named before the input checks
+            obs = Observation(points=observation, depth=depth, K=K, mask=mask, segmap=segmap,
+                              segment_id=segment_id, depth_scale=self.config.preprocess.depth_scale,
+                              T_robot_camera=T_robot_camera, scene_points=scene_points)
+        return self._plan(obs, k)
+
+    def _plan(self, obs: Observation, k: int) -> PlanResult:
         cfg = self.config
-        k = cfg.max_grasps if max_grasps is None else _check_pos_int(max_grasps, "max_grasps")
-        T = None if T_robot_camera is None else check_rigid(T_robot_camera, "T_robot_camera")
+        T = obs.T_robot_camera
         if cfg.reachability and T is None:
             raise ValueError(
                 "T_robot_camera: the reachability filter needs the camera pose in the robot frame"
             )
         timings: dict[str, float] = {}
         t_start = time.perf_counter()
-        obj, scene = self.object_points(
-            points, depth=depth, K=K, mask=mask, segmap=segmap, segment_id=segment_id
-        )
-        if scene_points is not None:
-            scene = np.asarray(scene_points)
-            if scene.dtype.kind not in "fiu" or scene.ndim != 2 or scene.shape[1] != 3:
-                raise ValueError(f"scene_points: expected a numeric (P, 3) array, got shape {scene.shape}")
-            if not np.isfinite(scene).all():
-                raise ValueError("scene_points: contains NaN or inf")
+        pre = cfg.preprocess
+        obj = obs.object_points(pre.z_range, pre.min_points) if obs.kind == "depth" else obs.points
+        assert obj is not None
+        scene = obs.scene_cloud(pre.z_range) if (cfg.collision or obs.scene_points is not None) else None
         t_in = time.perf_counter()
         timings["input"] = (t_in - t_start) * 1e3
         result = self._plan_points(obj, T, scene, k, timings, t_in)
+        if obs.n_source_points is not None:
+            # a reader may have subsampled a huge cloud already: report the file's own count
+            result.info["n_loaded_points"] = result.info["n_input_points"]
+            result.info["n_input_points"] = int(obs.n_source_points)
         timings["total"] = (time.perf_counter() - t_start) * 1e3
         return result
-
-    def plan_input(self, data: Any, T_robot_camera: np.ndarray | None = None, **kwargs: Any) -> PlanResult:
-        """Plan on an :class:`~pcfgrasp.inference.io.InputData` (see :func:`pcfgrasp.inference.load_input`).
-
-        Its depth is in metres already (``depth_scale`` 1 is used); ``kwargs`` go to :meth:`plan`.
-        """
-        if data.kind == "points":
-            result = self.plan(data.points, T_robot_camera=T_robot_camera, **kwargs)
-            if getattr(data, "n_source_points", None) is not None:
-                # load_input may have subsampled a huge cloud already: report the file's own count
-                result.info["n_loaded_points"] = result.info["n_input_points"]
-                result.info["n_input_points"] = int(data.n_source_points)
-            return result
-        pre = dataclasses.replace(self.config.preprocess, depth_scale=1.0)  # InputData depth is in metres
-        planner = self if pre == self.config.preprocess else self.with_config(preprocess=pre)
-        return planner.plan(depth=data.depth, K=data.K, mask=data.mask, T_robot_camera=T_robot_camera,
-                            **kwargs)
 
     def with_config(self, **changes: Any) -> GraspPlanner:
         """A planner sharing this one's network with some config fields changed."""
@@ -894,8 +498,6 @@ class GraspPlanner:
 
     def _solver(self) -> Any:
         if self._ik is None:
-            from pcfgrasp.inference.filters import PandaIK
-
             self._ik = PandaIK()
         return self._ik
 
@@ -961,6 +563,34 @@ class GraspPlanner:
         return chosen, (None if joints is None else joints[chosen]), stats
 
 
+def load_planner(
+    weights: str = "default",
+    checkpoint: str | Path | None = None,
+    allow_untrained: bool = False,
+    config: PlannerConfig | None = None,
+    device: str | None = None,
+    untrained_size: str = "compact",
+) -> GraspPlanner:
+    """The planner of the demo and of ``pcfgrasp predict``: a checkpoint, else the shipped weights.
+
+    Falls back to a random ``untrained_size`` network only with ``allow_untrained``.
+
+    Raises:
+        WeightsNotFoundError: no weights and not ``allow_untrained``.
+    """
+    if checkpoint is not None:
+        return GraspPlanner.from_checkpoint(checkpoint, device=device, config=config)
+    try:
+        return GraspPlanner.from_pretrained(weights, device=device, config=config)
+    except WeightsNotFoundError as exc:
+        if not allow_untrained:
+            raise WeightsNotFoundError(
+                f"{exc}; or pass --allow-untrained to run the pipeline with random weights (meaningless "
+                "grasps, for trying the tool only)"
+            ) from None
+    return GraspPlanner.random_init(untrained_size, "pcf", seed=0, device=device, config=config)
+
+
 def lazy_select(
     scores: np.ndarray,
     contacts: np.ndarray,
@@ -991,7 +621,7 @@ def lazy_select(
     """
     scores = np.asarray(scores, dtype=np.float64)
     m = len(scores)
-    _check_pos_int(max_checks, "max_checks")
+    check_int(max_checks, "max_checks")
     rejected = np.zeros(m, dtype=bool)
     passed = np.zeros(m, dtype=bool)
 

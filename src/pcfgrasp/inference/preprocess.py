@@ -23,7 +23,9 @@ import numpy as np
 import torch
 from scipy.spatial import cKDTree
 
-from pcfgrasp.camera import Intrinsics, check_K, depth_to_points
+from pcfgrasp.camera import Intrinsics
+from pcfgrasp.observation import Observation
+from pcfgrasp.validation import check_int, check_number, check_points
 
 #: The fewest valid points :func:`prepare_points` accepts (FPS of 1024 from fewer repeats points cyclically).
 MIN_POINTS: int = 64
@@ -40,9 +42,7 @@ class PreprocessConfig:
         n_points: points sampled by FPS for the network (1024).
         max_points: clouds with more points are first reduced to a uniformly random subset of this size
             (cheap, O(N)), so that e.g. a 10-million-point input needs neither a huge KD-tree nor a huge FPS.
-            Default 50 000: the neighbour counting of the outlier removal then takes < 1 s on one core even
-            for a dense close-up cloud, and 1024 FPS samples of 50 000 random points cover an object as
-            well as those of all points.
+            Default 50 000 (why: ``docs/measurements.md``, section "Preprocessing").
         outlier_radius: radius of the radius-outlier removal in metres (0.01, the authors' value), or
             ``None`` to disable it.
         outlier_min_neighbors: neighbours (other points) a point needs within ``outlier_radius`` to be
@@ -88,9 +88,9 @@ class PreprocessConfig:
                 raise ValueError(f"z_range: expected 0 <= z_min < z_max (metres), got {self.z_range!r}")
             object.__setattr__(self, "z_range", (lo, hi))
         _positive(self.depth_scale, "depth_scale")
-        _positive_int(self.n_points, "n_points")
-        _positive_int(self.max_points, "max_points")
-        _positive_int(self.min_points, "min_points")
+        check_int(self.n_points, "n_points")
+        check_int(self.max_points, "max_points")
+        check_int(self.min_points, "min_points")
         if self.max_points < self.n_points:
             raise ValueError(f"max_points: must be >= n_points ({self.n_points}), got {self.max_points}")
         if self.outlier_radius is not None:
@@ -101,7 +101,7 @@ class PreprocessConfig:
             )
         if self.outlier_min_neighbors < 0:
             raise ValueError(f"outlier_min_neighbors: expected >= 0, got {self.outlier_min_neighbors}")
-        _positive_int(self.outlier_min_cloud_points, "outlier_min_cloud_points")
+        check_int(self.outlier_min_cloud_points, "outlier_min_cloud_points")
         _positive(self.outlier_relative_density, "outlier_relative_density")
         f = float(self.outlier_max_fraction)
         if not (0.0 <= f < 1.0):
@@ -118,44 +118,7 @@ class PreprocessConfig:
 
 
 def _positive(value: object, name: str) -> None:
-    try:
-        v = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name}: expected a positive number, got {value!r}") from exc
-    if not math.isfinite(v) or v <= 0:
-        raise ValueError(f"{name}: expected a positive number, got {value!r}")
-
-
-def _positive_int(value: object, name: str) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value <= 0:
-        raise ValueError(f"{name}: expected a positive integer, got {value!r}")
-
-
-def check_points(points: object, name: str = "points", min_points: int = MIN_POINTS) -> np.ndarray:
-    """Return ``points`` as an (N, 3) float64 array, or raise ValueError naming ``name``.
-
-    Raises:
-        ValueError: not numeric, not (N, 3), any NaN or inf, or fewer than ``min_points`` points.
-    """
-    if isinstance(points, torch.Tensor):
-        points = points.detach().cpu().numpy()
-    try:
-        arr = np.asarray(points)
-    except Exception as exc:
-        raise ValueError(f"{name}: expected an (N, 3) array of numbers") from exc
-    if arr.dtype.kind not in "fiu":
-        raise ValueError(f"{name}: expected a numeric (N, 3) array, got dtype {arr.dtype}")
-    if arr.ndim != 2 or arr.shape[1] != 3:
-        raise ValueError(f"{name}: expected shape (N, 3), got {arr.shape}")
-    arr = arr.astype(np.float64, copy=False)
-    finite = np.isfinite(arr).all(axis=1)
-    if not finite.all():
-        raise ValueError(
-            f"{name}: {int((~finite).sum())} of {len(arr)} points contain NaN or inf; drop them first"
-        )
-    if len(arr) < min_points:
-        raise ValueError(f"{name}: expected at least {min_points} valid points, got {len(arr)}")
-    return arr
+    check_number(value, name, 0.0, what="a positive number", open_lo=True)
 
 
 def object_points_from_depth(
@@ -183,17 +146,12 @@ def object_points_from_depth(
             valid points (the message names the argument).
     """
     config = config or PreprocessConfig()
-    pts = depth_to_points(depth, K, mask=mask, z_range=config.z_range, depth_scale=config.depth_scale)
-    if len(pts) < config.min_points:
-        raise ValueError(
-            f"depth: only {len(pts)} valid object points (need {config.min_points}); check the mask, the "
-            f"depth units (depth_scale={config.depth_scale}) and z_range={config.z_range}"
-        )
-    return pts
+    obs = Observation(depth=depth, K=K, mask=mask, depth_scale=config.depth_scale)
+    return obs.object_points(config.z_range, config.min_points)
 
 
 #: Up to this many points, neighbours are counted from the list of close pairs (at most N(N-1)/2 pairs,
-#: 134 MB for 4096 points); measured 2.5 ms instead of 4.3 ms for a 2698-point object view.
+#: 134 MB for 4096 points; why: ``docs/measurements.md``, section "Preprocessing").
 _PAIR_COUNT_MAX_POINTS = 4096
 
 
@@ -373,87 +331,3 @@ def uncenter_poses(poses: np.ndarray, mean: np.ndarray) -> np.ndarray:
         raise ValueError(f"mean: expected a finite (3,) vector, got shape {mean.shape}")
     poses[..., :3, 3] += mean
     return poses
-
-
-def view_points(
-    points: object = None,
-    *,
-    depth: np.ndarray | None = None,
-    K: np.ndarray | Intrinsics | None = None,
-    mask: np.ndarray | None = None,
-    segmap: np.ndarray | None = None,
-    segment_id: int | None = None,
-    config: PreprocessConfig | None = None,
-    scene: bool = True,
-) -> tuple[np.ndarray, np.ndarray | None]:
-    """The object's camera-frame points from either planner input form, validated.
-
-    Give either ``points`` (N, 3) or ``depth`` (H, W) + ``K`` (3, 3) + (``mask`` (H, W) or ``segmap`` (H, W)
-    [+ ``segment_id``]); see :meth:`pcfgrasp.inference.planner.GraspPlanner.plan`.
-
-    Args:
-        config: depth scale, z-range and outlier settings (default :class:`PreprocessConfig`).
-        scene: also return every valid depth pixel (for collision checks).
-
-    Returns:
-        ``(object_points (N, 3), scene_points (P, 3) or None)`` in the camera frame, metres: the given
-        cloud as it is (numeric, (N, 3); validated further by :func:`prepare_points`), or the
-        back-projected masked pixels (float32); the scene points only for depth input with ``scene``.
-
-    Raises:
-        ValueError: naming the argument: both or neither input form, wrong shapes or dtypes, an unknown
-            or absent ``segment_id``.
-    """
-    config = PreprocessConfig() if config is None else config
-    if points is not None:
-        if any(v is not None for v in (depth, K, mask, segmap, segment_id)):
-            raise ValueError("points: give either points or depth + K + mask/segmap, not both")
-        if isinstance(points, torch.Tensor):
-            points = points.detach().cpu().numpy()
-        arr = np.asarray(points)
-        if arr.dtype.kind not in "fiu":
-            raise ValueError(f"points: expected a numeric (N, 3) array, got dtype {arr.dtype}")
-        if arr.ndim != 2 or arr.shape[1] != 3:
-            raise ValueError(f"points: expected shape (N, 3), got {arr.shape}")
-        return arr, None
-    if depth is None:
-        raise ValueError("points: give an object point cloud (N, 3) or depth (H, W) with K and a mask")
-    if K is None:
-        raise ValueError("K: the camera matrix (3, 3) is required with depth")
-    Km = K if isinstance(K, Intrinsics) else check_K(K, "K")
-    d = np.asarray(depth)
-    if d.ndim != 2 or d.dtype.kind not in "fiub":
-        raise ValueError(f"depth: expected an (H, W) numeric image, got shape {d.shape} dtype {d.dtype}")
-    if mask is not None and segmap is not None:
-        raise ValueError("mask: give either mask or segmap + segment_id, not both")
-    if segmap is not None:
-        seg = np.asarray(segmap)
-        if seg.shape != d.shape:
-            raise ValueError(f"segmap: shape {seg.shape} differs from the depth image shape {d.shape}")
-        if segment_id is None:
-            labels = np.unique(seg[seg != 0])
-            if len(labels) != 1:
-                raise ValueError(
-                    f"segment_id: the segmap has labels {labels.tolist()}; pass the target's id"
-                )
-            segment_id = int(labels[0])
-        if isinstance(segment_id, bool) or int(segment_id) != segment_id:
-            raise ValueError(f"segment_id: expected an integer label, got {segment_id!r}")
-        m = seg == segment_id
-        if not m.any():
-            raise ValueError(f"segment_id: label {segment_id} does not occur in the segmap")
-    elif segment_id is not None:
-        raise ValueError("segment_id: needs a segmap")
-    else:
-        m = None if mask is None else np.asarray(mask)
-        if m is not None:
-            if m.shape != d.shape:
-                raise ValueError(f"mask: shape {m.shape} differs from the depth image shape {d.shape}")
-            if m.dtype.kind not in "biu":
-                raise ValueError(f"mask: expected a boolean or 0/1 mask, got dtype {m.dtype}")
-            m = m.astype(bool)
-    obj = object_points_from_depth(d, Km, m, config)
-    scene_pts = None
-    if scene:
-        scene_pts = depth_to_points(d, Km, None, z_range=config.z_range, depth_scale=config.depth_scale)
-    return obj, scene_pts

@@ -9,6 +9,8 @@
   :mod:`~pcfgrasp.models.pointnet2`: the building blocks (channels-last).
 - :mod:`~pcfgrasp.models.fast`: :func:`prepare_for_inference` (BatchNorm folding, first layer before
   grouping) and bf16 autocast.
+- :mod:`~pcfgrasp.models.pretrained`: where trained networks live: the shipped-weights registry
+  (:func:`~pcfgrasp.models.pretrained.load_pretrained`), training-checkpoint layout and resolution.
 """
 
 from pcfgrasp.models.build import build_model, load_model, read_config, save_model

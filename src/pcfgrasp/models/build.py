@@ -25,7 +25,7 @@ from safetensors import safe_open
 from safetensors.torch import load_file, save_file
 from torch import nn
 
-from pcfgrasp import __version__
+from pcfgrasp._version import __version__
 from pcfgrasp.models.completion import CompletionNet, build_completion
 from pcfgrasp.models.config import CompletionConfig, GraspNetConfig, config_from_dict, config_to_dict
 from pcfgrasp.models.fast import is_prepared

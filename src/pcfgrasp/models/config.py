@@ -24,6 +24,8 @@ from typing import Any, TypeVar
 
 import yaml
 
+from pcfgrasp.validation import check_choice, check_int
+
 #: The variants of the grasp network (the paper's Table III).
 VARIANTS: tuple[str, ...] = ("pcf", "pointnet", "on_completion")
 #: The two completion backends: PCN (the method) and a FoldingNet-style decoder (the paper's "PC r/b FDNet").
@@ -76,18 +78,6 @@ def _nested_int_tuple(value: Any, name: str) -> tuple[tuple[int, ...], ...]:
     if not rows:
         raise ValueError(f"{name}: expected at least one width list")
     return tuple(_int_tuple(r, f"{name}[{i}]") for i, r in enumerate(rows))
-
-
-def _pos_int(value: Any, name: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
-        raise ValueError(f"{name}: expected a positive integer, got {value!r}")
-    return value
-
-
-def _choice(value: Any, name: str, choices: tuple[str, ...]) -> str:
-    if value not in choices:
-        raise ValueError(f"{name}: expected one of {', '.join(choices)}, got {value!r}")
-    return value
 
 
 def _prob(value: Any, name: str) -> float:
@@ -194,8 +184,8 @@ class CompletionConfig(_Serialisable):
     grid_half_extent: float = 0.1
 
     def __post_init__(self) -> None:
-        _choice(self.backend, "backend", COMPLETION_BACKENDS)
-        _pos_int(self.num_coarse, "num_coarse")
+        check_choice(self.backend, "backend", COMPLETION_BACKENDS)
+        check_int(self.num_coarse, "num_coarse")
         _set(self, "encoder1", _int_tuple(self.encoder1, "encoder1"))
         _set(self, "encoder2", _int_tuple(self.encoder2, "encoder2"))
         _set(self, "decoder", _int_tuple(self.decoder, "decoder", allow_empty=True))
@@ -255,7 +245,7 @@ class PCFLayerConfig(_Serialisable):
                 f"radii, nsamples, mlps: expected one entry per scale, got {len(self.radii)}, "
                 f"{len(self.nsamples)} and {len(self.mlps)}"
             )
-        _choice(self.support_order, "support_order", SUPPORT_ORDERS)
+        check_choice(self.support_order, "support_order", SUPPORT_ORDERS)
 
     @property
     def out_channels(self) -> int:
@@ -286,7 +276,7 @@ class SetAbstractionConfig(_Serialisable):
     mlps: tuple[tuple[int, ...], ...] = ((64, 64, 128), (128, 128, 256), (128, 128, 256))
 
     def __post_init__(self) -> None:
-        _pos_int(self.npoint, "npoint")
+        check_int(self.npoint, "npoint")
         _set(self, "radii", _float_tuple(self.radii, "radii"))
         _set(self, "nsamples", _int_tuple(self.nsamples, "nsamples"))
         _set(self, "mlps", _nested_int_tuple(self.mlps, "mlps"))
@@ -371,9 +361,9 @@ class GraspNetConfig(_Serialisable):
     completion_checkpoint: str | None = None
 
     def __post_init__(self) -> None:
-        _choice(self.variant, "variant", VARIANTS)
-        _choice(self.size, "size", SIZES)
-        _pos_int(self.num_points, "num_points")
+        check_choice(self.variant, "variant", VARIANTS)
+        check_choice(self.size, "size", SIZES)
+        check_int(self.num_points, "num_points")
         for name, kind in (
             ("completion", CompletionConfig),
             ("first_layer", PCFLayerConfig),
@@ -388,10 +378,10 @@ class GraspNetConfig(_Serialisable):
                 raise ValueError(f"{name}: expected a {kind.__name__}, got {type(value).__name__}")
         for name in ("sa4", "fp3", "fp2", "fp1"):
             _set(self, name, _int_tuple(getattr(self, name), name))
-        _pos_int(self.head_width, "head_width")
+        check_int(self.head_width, "head_width")
         for name in ("direction_dropout", "score_dropout", "width_dropout"):
             _set(self, name, _prob(getattr(self, name), name))
-        _choice(self.fps_mode, "fps_mode", FPS_MODES)
+        check_choice(self.fps_mode, "fps_mode", FPS_MODES)
         if not isinstance(self.pregroup, bool):
             raise ValueError(f"pregroup: expected a bool, got {self.pregroup!r}")
         if self.completion_checkpoint is not None and not isinstance(self.completion_checkpoint, str):
@@ -421,7 +411,7 @@ class GraspNetConfig(_Serialisable):
             variant: see :attr:`variant`.
             **overrides: further fields to replace (e.g. ``completion=CompletionConfig(...)``).
         """
-        _choice(size, "size", ("paper", "compact"))
+        check_choice(size, "size", ("paper", "compact"))
         cfg = cls(variant=variant, size="paper")
         if size == "compact":
             cfg = dataclasses.replace(

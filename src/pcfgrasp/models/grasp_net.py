@@ -29,6 +29,7 @@ and :func:`pcfgrasp.models.load_model`.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
@@ -47,7 +48,14 @@ from pcfgrasp.models.pointnet2 import (
     _check_points,
 )
 
-__all__ = ["GraspHeads", "GraspNet", "GraspNetOutput", "decode_grasps"]
+__all__ = ["STAGES", "GraspHeads", "GraspNet", "GraspNetOutput", "decode_grasps"]
+
+#: The named stages of :meth:`GraspNet.forward`, in order (reported to its ``stage_hook``).
+STAGES: tuple[str, ...] = ("completion", "first_layer", "backbone", "heads", "decode")
+
+
+def _no_hook(stage: str) -> None:
+    del stage
 
 NUM_WIDTH_BINS: int = len(WIDTH_BIN_VALUES)
 
@@ -265,24 +273,34 @@ class GraspNet(nn.Module):
         f2 = self.fp2(xyz2, xyz3, f2, f3)
         return self.fp1(xyz0, xyz2, feats0, f2)
 
-    def forward(self, points: torch.Tensor) -> GraspNetOutput:
+    def forward(
+        self, points: torch.Tensor, stage_hook: Callable[[str], None] | None = None
+    ) -> GraspNetOutput:
         """Predict one grasp per grasp point.
 
         Args:
             points: (B, N, 3) the ``num_points`` (1024) FPS-sampled, mean-centred object points in the
                 camera frame, metres, float32.
+            stage_hook: called with each stage's name (:data:`STAGES`) as soon as that stage is done,
+                e.g. to time the stages.
 
         Returns:
             A :class:`GraspNetOutput` (all tensors float32).
         """
         _check_points(points, "points")
+        hook = stage_hook or _no_hook
         points = points.float()
         completion = self.complete(points)
+        hook("completion")
         xyz0, feats0 = self.point_features(points, completion)
+        hook("first_layer")
         feats = self.backbone(xyz0, feats0)
+        hook("backbone")
         baseline, approach, score_logits, width_logits = self.heads(feats)
+        hook("heads")
         xyz0 = xyz0.float()
         poses, width_bin, width, opening = decode_grasps(xyz0, baseline, approach, width_logits)
+        hook("decode")
         return GraspNetOutput(
             points=xyz0,
             completion=completion,

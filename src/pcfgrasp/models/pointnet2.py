@@ -1,9 +1,9 @@
 """PointNet++ building blocks, channels-last: point-wise layers, set abstraction, feature propagation.
 
 Every tensor is channels-last: points ``(B, N, 3)``, features ``(B, N, C)``, grouped neighbourhoods
-``(B, M, K, C)``. The shared MLPs are :class:`torch.nn.Linear` over the last dimension (measured
-1.5-2x faster on CPU than ``Conv2d`` over ``(B, C, N, K)``), BatchNorm normalises the last dimension
-over all other dimensions (the same statistics as ``BatchNorm2d`` over ``(B, C, N, K)``).
+``(B, M, K, C)``. The shared MLPs are :class:`torch.nn.Linear` over the last dimension (not ``Conv2d``
+over ``(B, C, N, K)``), BatchNorm normalises the last dimension over all other dimensions (the same
+statistics as ``BatchNorm2d`` over ``(B, C, N, K)``).
 
 Two inference speed-ups live here (see :mod:`pcfgrasp.models.fast`):
 
@@ -16,18 +16,19 @@ Two inference speed-ups live here (see :mod:`pcfgrasp.models.fast`):
 
 At inference (no autograd, BatchNorm on running statistics or folded) the grouped MLPs run over chunks
 of centres (:data:`CHUNK_ELEMENTS`), so that their intermediates stay cache-sized and their memory is
-reused instead of freshly mapped for every layer (about 1.5x faster at paper size on the 2-core CPU).
+reused instead of freshly mapped for every layer.
 With autograd on, max-pooling uses ``max`` (a cheap scatter backward) and ReLU / subtraction are out of
-place (an in-place op on a view makes autograd copy whole tensors); together about 30% of a training step.
+place (an in-place op on a view makes autograd copy whole tensors).
 
 A third, :meth:`PointConv.enable_fused` (called by :func:`~pcfgrasp.models.fast.prepare_for_inference`),
 runs a folded single-part layer on the CPU as one oneDNN matrix product with the bias and ReLU fused into it
-(:func:`fused_linear`), instead of a bias broadcast, a GEMM and a ReLU pass over the output; measured 2.5x
-faster for a bf16 ``(32768, 64) x (64, 64)`` layer and 1.4x in fp32 on the 2-core development CPU.
+(:func:`fused_linear`), instead of a bias broadcast, a GEMM and a ReLU pass over the output.
 
 Layers whose input is a concatenation (``[relative xyz, features]``, PCN's ``[local, tiled global]``)
 keep one weight block per part (:class:`PointConv` with several ``in_channels``); this is the same
 function as one linear layer over the concatenation and lets the parts be applied where it is cheapest.
+
+Why these layouts and code paths: ``docs/measurements.md``, section "PointNet++ layers".
 """
 
 from __future__ import annotations
@@ -117,12 +118,12 @@ def fused_linear(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, relu
 def max_pool(x: torch.Tensor, dim: int, nonnegative: bool = False) -> torch.Tensor:
     """Max over ``dim``. With autograd on, ``max`` (the gradient goes to one arg-max entry: a zero fill
     and a scatter) instead of ``amax`` (whose backward spreads it over ties with several full-size
-    temporaries, measured as a quarter of a compact training step).
+    temporaries; why: ``docs/measurements.md``, section "PointNet++ layers").
 
     ``nonnegative``: the caller guarantees ``x >= 0`` (a ReLU output). A bf16 tensor without autograd
     is then reduced as int16 bit patterns, which order like the values for non-negative numbers
-    (bit-exact; ``-0.0`` may come back as ``+0.0`` or the other way round): measured 3.5-4x faster than
-    ``amax`` on bf16 neighbourhoods of the paper-size network, where bf16 ``amax`` was slower than fp32.
+    (bit-exact; ``-0.0`` may come back as ``+0.0`` or the other way round), instead of bf16 ``amax``
+    (why: ``docs/measurements.md``, section "PointNet++ layers").
     """
     if _tracks_grad(x):
         return x.max(dim=dim).values

@@ -17,12 +17,8 @@ Implementation: one exact squared-distance block per chunk of centres (cache siz
 for every radius ``cs = cumsum(d2 < r2)`` along the points (int16 on the CPU) and
 ``searchsorted(cs, j)`` for ``j = 1..nsample`` gives the position of the ``j``-th hit directly; querying
 hit 1 instead of a hit beyond a centre's count does the padding, and a position of ``N`` marks an empty
-ball. Alternatives measured on the 2-core development CPU for 1024 centres x 2048 points at radii
-(0.04, 0.08, 0.16) m / nsample (64, 64, 128): this version 12.5-14 ms in all; ``topk`` over
-``where(mask, arange(N), N)`` keys 20-40 ms for the three selections alone (int32 / float32 / int64 keys;
-about 11 ms only when the balls are nearly empty); ``nonzero``-based compaction of the largest ball
-6-70 ms depending on how many points fall in the balls. The chosen version's cost does not depend on the
-data.
+ball. The cost does not depend on the data (why not ``topk`` or ``nonzero`` compaction:
+``docs/measurements.md``, section "Ball query").
 """
 
 from __future__ import annotations
@@ -113,8 +109,8 @@ def _ball_query(
     outs = [torch.empty(batch, m, k, dtype=torch.long, device=device) for k in ks]
     if batch == 0 or m == 0:
         return outs
-    # r2 rounded to the input dtype, passed as a Python float (exact): comparing with a 0-dim tensor
-    # instead was 200x slower on the CPU (16 ms instead of 0.08 ms for 128 x 2048)
+    # r2 rounded to the input dtype, passed as a Python float (exact), not as a 0-dim tensor (why:
+    # docs/measurements.md, section "Ball query")
     r2s = [float(torch.tensor(r * r, dtype=dtype)) for r in radii]
     ranks = [torch.arange(1, k + 1, dtype=count_dtype, device=device) for k in ks]
     with torch.no_grad():

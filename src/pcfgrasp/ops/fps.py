@@ -85,8 +85,8 @@ def farthest_point_sample(points: torch.Tensor, n: int, mode: str = "exact") -> 
     if batch == 0:
         return torch.empty(0, n, dtype=torch.long, device=device)
     pts = points.detach()
-    # NumPy on the CPU: a torch reduction here opens an OpenMP region, which costs milliseconds when the
-    # cores are shared with other processes (measured 35 ms instead of 0.01 ms for 20000 points)
+    # NumPy on the CPU: a torch reduction here opens an OpenMP region, which is slow when the cores are
+    # shared with other processes (why: docs/measurements.md, section "Farthest point sampling")
     finite = np.isfinite(pts.numpy()).all() if device.type == "cpu" else bool(torch.isfinite(pts).all())
     if not finite:
         raise ValueError("points: expected finite coordinates, got NaN or infinity")
@@ -101,8 +101,8 @@ def farthest_point_sample(points: torch.Tensor, n: int, mode: str = "exact") -> 
         idx = torch.from_numpy(np.stack([_fps_plain(c, n_eff) for c in cloud]))
     else:
         # one cloud at a time on the CPU: (1, N) reductions stay single-threaded, which avoids OpenMP
-        # hand-offs on every one of the n iterations (1.9 s instead of 20 ms for 2 x 700 points, n = 128,
-        # when the 2-core machine is shared)
+        # hand-offs on every one of the n iterations (why: docs/measurements.md, section "Farthest point
+        # sampling")
         idx = torch.cat([_fps_torch(pts[b : b + 1], n_eff) for b in range(batch)])
     if n > num:
         idx = idx[:, torch.arange(n, device=idx.device) % num]
@@ -220,7 +220,8 @@ def _kdline_position_of_point0(cloud: np.ndarray, height: int) -> int:
     order divided by the node size in float32; a Hoare partition moves the points ``< mean`` to the front
     (the ``i``-th misplaced point from the left swaps with the ``i``-th misplaced point from the right;
     correctly placed points never move); an empty side still gets one point; leaves are nodes of depth
-    ``height`` or of one point. The replay is O(N) NumPy work (about 0.7 ms for 20000 points).
+    ``height`` or of one point. The replay is O(N) NumPy work (its cost: ``docs/measurements.md``,
+    section "Farthest point sampling").
     """
     cols = cloud.T.copy()  # (3, S): coordinates of the current node's points, in their current order
     order = np.arange(len(cloud))  # their ids

@@ -18,7 +18,7 @@ from pcfgrasp.ops._validate import check_int, check_points, check_same
 __all__ = ["knn", "pairwise_sqdist"]
 
 # Elements (B * rows * N) of one distance block: ~1 MiB of float32 on the CPU keeps a block in cache
-# (measured fastest for 1024 x 2048 on the 2-core development machine); big blocks on accelerators.
+# (why: docs/measurements.md, section "Distance blocks"); big blocks on accelerators.
 _CPU_BLOCK = 1 << 18
 _GPU_BLOCK = 1 << 26
 

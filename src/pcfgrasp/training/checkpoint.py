@@ -14,9 +14,10 @@ A checkpoint is a directory (``RUN/last`` and ``RUN/best``)::
 Atomicity: the directory is first written completely under a temporary name next to it (every file
 flushed to disk), then moved into place with ``os.replace``: an existing checkpoint is first renamed to
 ``.NAME.old-PID``, the new one renamed to ``NAME``, and the old one deleted. At every moment either
-``NAME`` or ``.NAME.old-PID`` is a complete checkpoint; :func:`find_checkpoint` falls back to the
-latter after a crash between the two renames. Single files (YAML configs, CSV rewrites) use
-:func:`atomic_write_text` (temporary file + ``os.replace``).
+``NAME`` or ``.NAME.old-PID`` is a complete checkpoint;
+:func:`pcfgrasp.models.pretrained.find_checkpoint` falls back to the latter after a crash between the
+two renames. Single files (YAML configs, CSV rewrites) use :func:`atomic_write_text` (temporary file +
+``os.replace``). The file names are :mod:`pcfgrasp.models.pretrained`'s.
 """
 
 from __future__ import annotations
@@ -31,27 +32,28 @@ import torch
 from safetensors.torch import load_file, save_file
 from torch import nn
 
-from pcfgrasp import __version__
+from pcfgrasp._version import __version__
 from pcfgrasp.models.build import save_model
+from pcfgrasp.models.pretrained import (
+    MODEL_FILE,
+    OPTIMIZER_FILE,
+    STATE_FILE,
+    TRAIN_CONFIG_FILE,
+    is_checkpoint,
+)
 
 __all__ = [
     "CHECKPOINT_FORMAT",
     "atomic_write_text",
-    "find_checkpoint",
     "load_checkpoint",
     "optimizer_state_from_tensors",
     "optimizer_state_to_tensors",
-    "resolve_model_checkpoint",
     "save_checkpoint",
 ]
 
 #: ``state.json`` format name and version.
 CHECKPOINT_FORMAT: str = "pcfgrasp-train-checkpoint"
 CHECKPOINT_VERSION: int = 1
-_STATE = "state.json"
-_OPTIM = "optimizer.safetensors"
-_MODEL = "model.safetensors"
-_TRAIN_CONFIG = "train_config.yaml"
 
 
 def _fsync(path: Path) -> None:
@@ -176,7 +178,7 @@ def save_checkpoint(
     try:
         save_model(_unwrap(model), tmp)
         tensors, optim_meta = optimizer_state_to_tensors(optimizer.state_dict())
-        save_file(tensors, str(tmp / _OPTIM), metadata={"format": CHECKPOINT_FORMAT})
+        save_file(tensors, str(tmp / OPTIMIZER_FILE), metadata={"format": CHECKPOINT_FORMAT})
         sched = scheduler.state_dict() if scheduler is not None else None
         payload = {
             "format": CHECKPOINT_FORMAT,
@@ -186,8 +188,8 @@ def save_checkpoint(
             "scheduler": _jsonable(sched, "scheduler"),
             "trainer": _jsonable(state, "state"),
         }
-        (tmp / _STATE).write_text(json.dumps(payload, indent=1) + "\n")
-        (tmp / _TRAIN_CONFIG).write_text(train_config.to_yaml())
+        (tmp / STATE_FILE).write_text(json.dumps(payload, indent=1) + "\n")
+        (tmp / TRAIN_CONFIG_FILE).write_text(train_config.to_yaml())
         for f in tmp.iterdir():
             _fsync(f)
         _fsync(tmp)
@@ -201,22 +203,6 @@ def save_checkpoint(
     if old.exists():
         shutil.rmtree(old)
     return directory
-
-
-def _is_checkpoint(path: Path) -> bool:
-    return (path / _STATE).is_file() and (path / _MODEL).is_file() and (path / _OPTIM).is_file()
-
-
-def find_checkpoint(run_dir: str | Path, name: str = "last") -> Path | None:
-    """The complete checkpoint ``run_dir/name``, or its ``.name.old-*`` copy left by a crash, or None."""
-    run_dir = Path(run_dir)
-    path = run_dir / name
-    if _is_checkpoint(path):
-        return path
-    for old in sorted(run_dir.glob(f".{name}.old-*")):
-        if _is_checkpoint(old):
-            return old
-    return None
 
 
 def load_checkpoint(
@@ -239,12 +225,12 @@ def load_checkpoint(
         The trainer state dict saved with it.
     """
     directory = Path(directory)
-    if not _is_checkpoint(directory):
+    if not is_checkpoint(directory):
         raise FileNotFoundError(f"directory: no complete training checkpoint at {directory}")
     try:
-        payload = json.loads((directory / _STATE).read_text())
+        payload = json.loads((directory / STATE_FILE).read_text())
     except json.JSONDecodeError as exc:
-        raise ValueError(f"directory: {directory / _STATE} is not valid JSON ({exc})") from exc
+        raise ValueError(f"directory: {directory / STATE_FILE} is not valid JSON ({exc})") from exc
     if payload.get("format") != CHECKPOINT_FORMAT:
         raise ValueError(f"directory: {directory} is not a {CHECKPOINT_FORMAT} checkpoint")
     if int(payload.get("format_version", -1)) > CHECKPOINT_VERSION:
@@ -253,7 +239,7 @@ def load_checkpoint(
             f"pcfgrasp ({CHECKPOINT_VERSION})"
         )
     if model is not None:
-        weights = load_file(str(directory / _MODEL), device="cpu")
+        weights = load_file(str(directory / MODEL_FILE), device="cpu")
         try:
             _unwrap(model).load_state_dict(weights, strict=True)
         except RuntimeError as exc:
@@ -261,30 +247,8 @@ def load_checkpoint(
                 f"directory: the weights in {directory} do not fit this network ({exc})"
             ) from exc
     if optimizer is not None:
-        tensors = load_file(str(directory / _OPTIM), device=str(device))
+        tensors = load_file(str(directory / OPTIMIZER_FILE), device=str(device))
         optimizer.load_state_dict(optimizer_state_from_tensors(tensors, payload["optimizer"]))
     if scheduler is not None and payload.get("scheduler") is not None:
         scheduler.load_state_dict(payload["scheduler"])
     return payload["trainer"]
-
-
-def resolve_model_checkpoint(path: str | Path) -> Path:
-    """The network checkpoint meant by ``path``: a run directory (its ``best``, else ``last``), a
-    checkpoint directory, or a ``.safetensors`` file.
-
-    Raises:
-        FileNotFoundError: nothing usable there.
-    """
-    path = Path(path)
-    if path.is_file() and path.suffix == ".safetensors":
-        return path
-    if (path / _MODEL).is_file():
-        return path
-    for name in ("best", "last"):
-        found = find_checkpoint(path, name)
-        if found is not None:
-            return found
-    raise FileNotFoundError(
-        f"path: no trained network at {path} (expected a run directory with best/ or "
-        f"last/, a checkpoint directory or a .safetensors file)"
-    )

@@ -203,9 +203,8 @@ def _list_configs(args: argparse.Namespace) -> int:
 def _export(args: argparse.Namespace) -> int:
     import torch
 
-    from pcfgrasp.inference.planner import pretrained_paths
     from pcfgrasp.models import CompletionNet, GraspNet, load_model, save_model
-    from pcfgrasp.training.checkpoint import resolve_model_checkpoint
+    from pcfgrasp.models.pretrained import pretrained_paths, resolve_model_checkpoint
 
     src = resolve_model_checkpoint(args.run)
     model = load_model(src)
@@ -237,14 +236,13 @@ def _load_grasp_network(spec: str, device: str, completion: str | None) -> Any:
     """A prepared grasp network from a shipped weights name, a run directory or a checkpoint."""
     from pathlib import Path
 
-    from pcfgrasp.inference.planner import GraspPlanner, pretrained_paths
     from pcfgrasp.models import GraspNet, load_model, prepare_for_inference
-    from pcfgrasp.training.checkpoint import resolve_model_checkpoint
+    from pcfgrasp.models.pretrained import load_pretrained, pretrained_paths, resolve_model_checkpoint
 
     plain = bool(spec) and not any(c in spec for c in "/\\") and not spec.startswith((".", "~"))
     if (plain and pretrained_paths(spec)["grasp"].is_file()) or not Path(spec).expanduser().exists():
         # a shipped weights name wins over a folder of the same name (write ./NAME for that folder)
-        return GraspPlanner.from_pretrained(spec, device=device).network
+        return prepare_for_inference(load_pretrained(spec), inplace=True).to(device)
     path = resolve_model_checkpoint(Path(spec).expanduser())
     model = load_model(path, completion_checkpoint=completion)
     if not isinstance(model, GraspNet):

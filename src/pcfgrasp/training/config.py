@@ -43,6 +43,7 @@ import yaml
 from pcfgrasp.models.config import CompletionConfig, GraspNetConfig
 from pcfgrasp.training.labels import DEFAULT_LABEL_RADIUS
 from pcfgrasp.training.losses import LossConfig
+from pcfgrasp.validation import check_choice, check_int
 
 __all__ = [
     "SCHEDULES",
@@ -71,16 +72,8 @@ DEFAULT_BEST: dict[str, tuple[str, str]] = {
 # ---------------------------------------------------------------------------------------------- checks
 
 
-def _pos_int(value: Any, name: str, *, allow_zero: bool = False) -> int:
-    lo = 0 if allow_zero else 1
-    if isinstance(value, bool) or not isinstance(value, int) or value < lo:
-        kind = "a non-negative" if allow_zero else "a positive"
-        raise ValueError(f"{name}: expected {kind} integer, got {value!r}")
-    return value
-
-
 def _opt_pos_int(value: Any, name: str) -> int | None:
-    return None if value is None else _pos_int(value, name)
+    return None if value is None else check_int(value, name)
 
 
 def _float(
@@ -109,12 +102,6 @@ def _float(
 def _bool(value: Any, name: str) -> bool:
     if not isinstance(value, bool):
         raise ValueError(f"{name}: expected true or false, got {value!r}")
-    return value
-
-
-def _choice(value: Any, name: str, choices: tuple[str, ...]) -> str:
-    if value not in choices:
-        raise ValueError(f"{name}: expected one of {', '.join(choices)}, got {value!r}")
     return value
 
 
@@ -199,10 +186,10 @@ class ScheduleConfig:
     gamma: float = 0.7
 
     def __post_init__(self) -> None:
-        _choice(self.name, "schedule.name", SCHEDULES)
-        _pos_int(self.warmup_steps, "schedule.warmup_steps", allow_zero=True)
+        check_choice(self.name, "schedule.name", SCHEDULES)
+        check_int(self.warmup_steps, "schedule.warmup_steps", 0)
         _set(self, "min_lr_ratio", _float(self.min_lr_ratio, "schedule.min_lr_ratio", lo=0.0, hi=1.0))
-        _pos_int(self.step_epochs, "schedule.step_epochs")
+        check_int(self.step_epochs, "schedule.step_epochs")
         _set(self, "gamma", _float(self.gamma, "schedule.gamma", lo=0.0, hi=1.0, lo_open=True))
 
 
@@ -229,7 +216,7 @@ class MetricConfig:
     max_angle_deg: float = 30.0
 
     def __post_init__(self) -> None:
-        _pos_int(self.top_k, "metrics.top_k")
+        check_int(self.top_k, "metrics.top_k")
         _set(self, "score_threshold", _float(self.score_threshold, "metrics.score_threshold", lo=0.0, hi=1.0))
         _set(self, "max_distance", _float(self.max_distance, "metrics.max_distance", lo=0.0, lo_open=True))
         _set(
@@ -307,9 +294,10 @@ class TrainConfig:
         label_table_free: grasp stage: train and validate only on the label grasps whose open hand and
             10 cm approach stay above the scene's table (:func:`pcfgrasp.data.table.table_free_grasps`).
             The labels are verified on the free-floating object (as ACRONYM's), and on the generated data
-            only about 19 % of them are possible once the object rests on the table; Contact-GraspNet
-            likewise trains only on the grasps that are free of its table-top scenes. The paper's code
-            (single objects, no table) keeps all of them.
+            most of them are impossible once the object rests on the table (the share:
+            ``docs/measurements.md``, section "Data generation"); Contact-GraspNet likewise trains only on
+            the grasps that are free of its table-top scenes. The paper's code (single objects, no table)
+            keeps all of them.
         loss: grasp stage: loss weights and options.
         metrics: grasp stage: validation metric settings.
         val_every: validate every this many epochs (always also at the end of the run).
@@ -363,7 +351,7 @@ class TrainConfig:
     plot: bool = True
 
     def __post_init__(self) -> None:
-        _choice(self.stage, "stage", STAGES)
+        check_choice(self.stage, "stage", STAGES)
         model = self.model
         if isinstance(model, dict):
             model = model_from_dict(self.stage, model)
@@ -381,9 +369,9 @@ class TrainConfig:
         if self.stage == "completion" and self.completion_checkpoint is not None:
             raise ValueError("completion_checkpoint: only valid for the grasp stage")
         _set(self, "init_from", _opt_str(self.init_from, "init_from"))
-        _pos_int(self.batch_size, "batch_size")
+        check_int(self.batch_size, "batch_size")
         _opt_pos_int(self.val_batch_size, "val_batch_size")
-        _pos_int(self.epochs, "epochs")
+        check_int(self.epochs, "epochs")
         _opt_pos_int(self.max_steps, "max_steps")
         if self.max_minutes is not None and not (
             isinstance(self.max_minutes, int | float) and not isinstance(self.max_minutes, bool)
@@ -421,11 +409,11 @@ class TrainConfig:
         _bool(self.bf16, "bf16")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed: expected a non-negative integer, got {self.seed!r}")
-        _pos_int(self.workers, "workers", allow_zero=True)
-        _pos_int(self.shard_group, "shard_group")
+        check_int(self.workers, "workers", 0)
+        check_int(self.shard_group, "shard_group")
         _set(self, "label_radius", _float(self.label_radius, "label_radius", lo=0.0, lo_open=True))
         _bool(self.label_table_free, "label_table_free")
-        _pos_int(self.val_every, "val_every")
+        check_int(self.val_every, "val_every")
         _opt_pos_int(self.val_max_batches, "val_max_batches")
         default_metric, default_mode = DEFAULT_BEST[self.stage]
         metric = default_metric if self.best_metric is None else self.best_metric
@@ -440,9 +428,9 @@ class TrainConfig:
         if self.best_mode is None:
             mode = "max" if metric in ("precision", "coverage") else default_mode
             _set(self, "best_mode", mode)
-        _choice(self.best_mode, "best_mode", _MODES)
-        _pos_int(self.log_every, "log_every")
-        _pos_int(self.checkpoint_every, "checkpoint_every", allow_zero=True)
+        check_choice(self.best_mode, "best_mode", _MODES)
+        check_int(self.log_every, "log_every")
+        check_int(self.checkpoint_every, "checkpoint_every", 0)
         for name in ("tensorboard", "progress", "plot"):
             _bool(getattr(self, name), name)
 
@@ -541,7 +529,7 @@ def _model_from_dict(stage: str, data: dict[str, Any]) -> GraspNetConfig | Compl
     if stage == "completion":
         if preset is None:
             return CompletionConfig.from_dict(data)
-        _choice(preset, "model.preset", ("compact", "paper"))
+        check_choice(preset, "model.preset", ("compact", "paper"))
         names = {f.name for f in dataclasses.fields(CompletionConfig)}
         unknown = sorted(set(data) - names)
         if unknown:
@@ -552,7 +540,7 @@ def _model_from_dict(stage: str, data: dict[str, Any]) -> GraspNetConfig | Compl
         return dataclasses.replace(base, **data) if data else base
     if preset is None:
         return GraspNetConfig.from_dict(data)
-    _choice(preset, "model.preset", ("compact", "paper"))
+    check_choice(preset, "model.preset", ("compact", "paper"))
     names = {f.name for f in dataclasses.fields(GraspNetConfig)}
     unknown = sorted(set(data) - names)
     if unknown:

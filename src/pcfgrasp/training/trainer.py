@@ -58,14 +58,9 @@ from pcfgrasp.models.build import build_model, checkpoint_paths, load_model, rea
 from pcfgrasp.models.completion import CompletionNet
 from pcfgrasp.models.config import CompletionConfig, GraspNetConfig
 from pcfgrasp.models.fast import autocast_context, bf16_supported
+from pcfgrasp.models.pretrained import find_checkpoint, resolve_model_checkpoint
 from pcfgrasp.training import distributed as dist_utils
-from pcfgrasp.training.checkpoint import (
-    atomic_write_text,
-    find_checkpoint,
-    load_checkpoint,
-    resolve_model_checkpoint,
-    save_checkpoint,
-)
+from pcfgrasp.training.checkpoint import atomic_write_text, load_checkpoint, save_checkpoint
 from pcfgrasp.training.config import TrainConfig, lr_factor
 from pcfgrasp.training.dataset import (
     ShardBatchSampler,

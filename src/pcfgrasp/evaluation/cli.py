@@ -1,4 +1,4 @@
-"""``pcfgrasp sim``: the paper's robot experiments in PyBullet (:mod:`pcfgrasp.simulation.experiments`)."""
+"""``pcfgrasp sim``: the paper's robot experiments in PyBullet (:mod:`pcfgrasp.evaluation.experiments`)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from pathlib import Path
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add ``sim table1|table3|cameras|clutter|methods``."""
-    from pcfgrasp.simulation.experiments import EXPERIMENTS
+    from pcfgrasp.evaluation.experiments import EXPERIMENTS
 
     parser = subparsers.add_parser("sim", help="simulated robot grasp experiments (Panda arm, PyBullet)")
     sub = parser.add_subparsers(dest="sim_command", metavar="EXPERIMENT")
@@ -77,8 +77,8 @@ def _split(s: str | None) -> tuple[str, ...]:
 
 def _run(args: argparse.Namespace) -> int:
     from pcfgrasp.data.objects import TEST_CATEGORIES
-    from pcfgrasp.simulation.cell import CellConfig
-    from pcfgrasp.simulation.experiments import ExperimentConfig, output_files, run_experiment
+    from pcfgrasp.evaluation.cell import CellConfig
+    from pcfgrasp.evaluation.experiments import ExperimentConfig, output_files, run_experiment
 
     config = ExperimentConfig(
         experiment=args.experiment,
@@ -104,7 +104,7 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _methods(args: argparse.Namespace) -> int:
-    from pcfgrasp.simulation.experiments import METHODS, method_available
+    from pcfgrasp.evaluation.experiments import METHODS, method_available
 
     for name, spec in METHODS.items():
         ok, why = method_available(name)

@@ -1,6 +1,6 @@
-"""Input readers (depth + intrinsics + mask, or a point cloud) and result writers (JSON, NPZ, GraspNet-API).
+"""Readers of planner inputs (depth + intrinsics + mask, or a point cloud) and of result files.
 
-Inputs (:func:`load_input`):
+Inputs (:func:`load_input`, returning an :class:`~pcfgrasp.observation.Observation`):
 
 - ``.npz`` (preferred) or ``.npy`` holding a dict in the Contact-GraspNet layout: ``depth`` (H, W) in
   metres, ``K`` (3, 3) (or ``cam_K``), ``segmap`` (or ``seg``) (H, W) integer labels, optional ``rgb``;
@@ -24,21 +24,18 @@ Inputs (:func:`load_input`):
   a bigger cloud is checked for NaN/inf block-wise in its file dtype and reduced to a seeded random subset
   before the float64 conversion (a huge ``.npy`` is memory-mapped), so a 10-million-point file is cheap.
 
-Outputs (:func:`write_results`): a JSON file, an NPZ file and a GraspNet-API ``GraspGroup`` array
-(:func:`poses_to_graspnet`). Frames: ``camera`` is the OpenCV camera frame of the input (x right, y
-down, z forward), ``robot`` the robot base frame; gripper frame ACRONYM (origin at the hand base, +z
-approach, +x closing). Units: metres.
+Results: :func:`read_results` reads back every file of :func:`pcfgrasp.inference.writers.write_results`.
+Frames: ``camera`` is the OpenCV camera frame of the input (x right, y down, z forward), ``robot`` the
+robot base frame; gripper frame ACRONYM (origin at the hand base, +z approach, +x closing). Units: metres.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import io as _io
 import json
 import math
 import warnings
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -47,64 +44,27 @@ import yaml
 
 from pcfgrasp.camera import Intrinsics, check_K
 from pcfgrasp.errors import InputError
-from pcfgrasp.geometry.grasp import GRIPPER_DEPTH, opening_from_width
-from pcfgrasp.geometry.transforms import matrix_to_quaternion
-from pcfgrasp.gripper import PANDA
-from pcfgrasp.inference.preprocess import PreprocessConfig, object_points_from_depth
+from pcfgrasp.inference.graspnet import graspnet_to_poses
+from pcfgrasp.inference.preprocess import PreprocessConfig
+from pcfgrasp.observation import Observation
+
+__all__ = [
+    "ARRAY_SUFFIXES",
+    "IMAGE_SUFFIXES",
+    "POINT_CLOUD_SUFFIXES",
+    "load_input",
+    "read_image",
+    "read_intrinsics",
+    "read_pcd",
+    "read_point_cloud",
+    "read_results",
+]
 
 PathLike = str | Path
 
 POINT_CLOUD_SUFFIXES: tuple[str, ...] = (".ply", ".pcd", ".xyz", ".txt")
 IMAGE_SUFFIXES: tuple[str, ...] = (".png",)
 ARRAY_SUFFIXES: tuple[str, ...] = (".npy", ".npz")
-
-# --------------------------------------------------------------------------------------------- the input
-
-
-@dataclass
-class InputData:
-    """One planning input, either a depth image (+ K, mask) or an object point cloud.
-
-    Attributes:
-        source: the file it was read from.
-        kind: ``"depth"`` or ``"points"``.
-        depth: (H, W) float32 depth in metres (0 / NaN = invalid), for ``kind == "depth"``.
-        K: (3, 3) float64 camera matrix, for ``kind == "depth"``.
-        mask: (H, W) bool target-object mask, or ``None`` to use every valid pixel.
-        segmap: (H, W) integer segmentation labels if the file had them.
-        rgb: (H, W, 3) uint8 colour image if the file had one (not used by the planner).
-        points: (N, 3) float64 object points in metres, camera frame, for ``kind == "points"``; at most
-            ``max_points`` of :func:`load_input` (a random subset of a bigger cloud).
-        n_source_points: for ``kind == "points"``, the number of finite points the input held before
-            that subsampling (``len(points)`` when there was none); ``None`` for depth inputs.
-    """
-
-    source: Path
-    kind: str
-    depth: np.ndarray | None = None
-    K: np.ndarray | None = None
-    mask: np.ndarray | None = None
-    segmap: np.ndarray | None = None
-    rgb: np.ndarray | None = None
-    points: np.ndarray | None = None
-    n_source_points: int | None = None
-
-    def object_points(self, config: PreprocessConfig | None = None) -> np.ndarray:
-        """(N, 3) object points in the camera frame, metres.
-
-        For depth inputs: :func:`~pcfgrasp.inference.preprocess.object_points_from_depth` with the
-        config's ``z_range`` (``depth`` is already in metres, so ``depth_scale`` is ignored). Point-cloud
-        inputs are returned as they are (as float32).
-        """
-        config = config or PreprocessConfig()
-        if self.kind == "points":
-            assert self.points is not None
-            return self.points.astype(np.float32)
-        assert self.depth is not None and self.K is not None
-        return object_points_from_depth(
-            self.depth, self.K, self.mask, dataclasses.replace(config, depth_scale=1.0)
-        )
-
 
 def _check_file(path: PathLike, name: str = "path") -> Path:
     p = Path(path).expanduser()
@@ -289,29 +249,6 @@ def read_image(path: PathLike, name: str = "path") -> np.ndarray:
     return arr
 
 
-def write_depth_png(path: PathLike, depth_m: np.ndarray) -> Path:
-    """Write a depth image in metres as a 16-bit PNG in millimetres (0 = invalid; NaN/inf -> 0).
-
-    Args:
-        path: output file.
-        depth_m: (H, W) depth in metres, at most 65.535 m.
-
-    Returns:
-        The path written.
-    """
-    from PIL import Image
-
-    d = np.asarray(depth_m, dtype=np.float64)
-    if d.ndim != 2:
-        raise ValueError(f"depth_m: expected an (H, W) image, got shape {d.shape}")
-    mm = np.where(np.isfinite(d) & (d > 0), np.round(d * 1000.0), 0.0)
-    if mm.max(initial=0) > 65535:
-        raise ValueError("depth_m: depth above 65.535 m does not fit a 16-bit PNG in millimetres")
-    p = Path(path)
-    Image.fromarray(mm.astype(np.uint16)).save(p)
-    return p
-
-
 def read_intrinsics(
     intrinsics: PathLike | Mapping[str, Any] | Intrinsics | np.ndarray | Sequence[Sequence[float]],
     name: str = "intrinsics",
@@ -461,32 +398,6 @@ def read_pcd(path: PathLike) -> np.ndarray:
     raise InputError(f"{p}: unknown PCD DATA format {fmt!r}")
 
 
-def write_pcd(path: PathLike, points: np.ndarray, binary: bool = True) -> Path:
-    """Write (N, 3) points as a PCD v0.7 file (float32 x y z, ``DATA binary`` or ``ascii``)."""
-    pts = _points_array(points, "points")
-    n = len(pts)
-    header = (
-        "# .PCD v0.7 - Point Cloud Data file format\nVERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\n"
-        f"COUNT 1 1 1\nWIDTH {n}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {n}\n"
-        f"DATA {'binary' if binary else 'ascii'}\n"
-    )
-    p = Path(path)
-    with open(p, "wb") as f:
-        f.write(header.encode("ascii"))
-        if binary:
-            f.write(pts.astype("<f4").tobytes())
-        else:
-            np.savetxt(f, pts.astype(np.float32), fmt="%.9g")
-    return p
-
-
-def _points_array(points: object, name: str) -> np.ndarray:
-    arr = np.asarray(points)
-    if arr.dtype.kind not in "fiu" or arr.ndim != 2 or arr.shape[1] != 3:
-        raise ValueError(f"{name}: expected a numeric (N, 3) array, got shape {arr.shape} dtype {arr.dtype}")
-    return arr.astype(np.float64)
-
-
 #: Rows per block of the block-wise finiteness check of :func:`_cloud_points` (12 MiB of float32 x y z).
 _CHUNK_ROWS: int = 1 << 20
 
@@ -535,7 +446,7 @@ def _cloud_points(
         finite: np.ndarray | None = None  # (N,) row mask, made at the first block with NaN/inf
         for start in range(0, n, _CHUNK_ROWS):
             ok = np.isfinite(arr[start : start + _CHUNK_ROWS, :3])
-            if ok.all():  # a flat reduction: fast (a row-wise .all(axis=1) over 3 columns is 15x slower)
+            if ok.all():  # a flat reduction (``docs/measurements.md``, section "Reading point clouds")
                 continue
             if finite is None:
                 finite = np.ones(n, dtype=bool)
@@ -576,8 +487,8 @@ def read_point_cloud(
             the file has more finite points; ``None`` (the default) returns every point.
             :func:`load_input` passes the planner's input cap, ``PreprocessConfig.max_points``. With a
             cap, a huge ``.npy`` cloud is memory-mapped, checked block-wise in its own dtype and only the
-            kept points are converted to float64 (a 10-million-point float32 ``.npy``: about 6 MiB of
-            allocations and 30 ms instead of 380 MiB and 270 ms, measured with tracemalloc).
+            kept points are converted to float64 (why: ``docs/measurements.md``, section "Reading point
+            clouds").
         seed: seed of that subset.
 
     Returns:
@@ -642,26 +553,6 @@ def _read_point_cloud(
     return _cloud_points(pts, str(p), drop_nonfinite, max_points, seed)
 
 
-def write_point_cloud(path: PathLike, points: np.ndarray, binary: bool = True) -> Path:
-    """Write (N, 3) points as ``.ply`` (trimesh), ``.pcd``, ``.xyz`` / ``.txt`` or ``.npy`` by suffix."""
-    pts = _points_array(points, "points")
-    p = Path(path)
-    ext = p.suffix.lower()
-    if ext == ".pcd":
-        return write_pcd(p, pts, binary)
-    if ext == ".ply":
-        import trimesh
-
-        trimesh.PointCloud(pts).export(p, encoding="binary" if binary else "ascii")
-    elif ext in (".xyz", ".txt"):
-        np.savetxt(p, pts, fmt="%.9g")
-    elif ext == ".npy":
-        np.save(p, pts)
-    else:
-        raise ValueError(f"path: unknown point cloud format {ext!r} (expected .ply, .pcd, .xyz, .txt, .npy)")
-    return p
-
-
 # ------------------------------------------------------------------------------------------ load_input
 
 
@@ -711,7 +602,7 @@ def load_input(
     drop_nonfinite: bool = False,
     max_points: int | None = PreprocessConfig.max_points,
     seed: int = 0,
-) -> InputData:
+) -> Observation:
     """Read one planning input (see the module docstring for the formats).
 
     Mask resolution for depth inputs: an explicit ``mask`` (bool, or labels compared with ``segment_id``,
@@ -735,11 +626,15 @@ def load_input(
             sees a cloud of ``max_points`` points, so its outlier rule is not scaled by the subsampling
             ratio (``keep_ratio``, see :class:`~pcfgrasp.inference.preprocess.PreprocessConfig`); pass
             ``None`` to reproduce the planner's result on the full cloud exactly.
-            :attr:`InputData.n_source_points` keeps the original count. Depth inputs are not affected.
+            The observation's ``n_source_points`` keeps the original count. Depth inputs are not
+            affected.
         seed: seed of that subset (``PlannerConfig.seed`` has the same default, 0).
 
     Returns:
-        :class:`InputData`.
+        An :class:`~pcfgrasp.observation.Observation`: object ``points`` (float64, camera frame, metres;
+        ``n_source_points`` set), or ``depth`` in metres (float32, ``depth_scale`` 1) with ``K``, the
+        target ``mask`` (``None``: every valid pixel), ``rgb`` if the file had one and the file's segmap
+        in ``meta["segmap"]``; ``source`` is the file.
 
     Raises:
         FileNotFoundError: a missing input, mask or intrinsics file (the message names it).
@@ -761,7 +656,7 @@ def load_input(
                 "mask: only depth inputs take a mask (a point cloud should hold the object only)"
             )
         pts, n_source = _read_point_cloud(p, drop_nonfinite, max_points, seed)
-        return InputData(source=p, kind="points", points=pts, n_source_points=n_source)
+        return Observation(points=pts, source=p, n_source_points=n_source)
 
     data: dict[str, Any]
     if ext in ARRAY_SUFFIXES:
@@ -781,7 +676,7 @@ def load_input(
                     f"{p}: expected a numeric (N, 3) array, got shape {loaded.shape} dtype {loaded.dtype}"
                 )
             pts, n_source = _cloud_points(loaded, str(p), drop_nonfinite, max_points, seed)
-            return InputData(source=p, kind="points", points=pts, n_source_points=n_source)
+            return Observation(points=pts, source=p, n_source_points=n_source)
         elif isinstance(loaded, np.ndarray) and loaded.ndim == 2:
             data = {"depth": np.array(loaded) if isinstance(loaded, np.memmap) else loaded}
         else:
@@ -812,7 +707,7 @@ def load_input(
         if pts.dtype.kind not in "fiu" or pts.ndim == 0 or pts.shape[-1] != 3:
             raise InputError(f"{p}: 'xyz' must be an (N, 3) numeric array, got shape {pts.shape}")
         pts, n_source = _cloud_points(pts.reshape(-1, 3), str(p), drop_nonfinite, max_points, seed)
-        return InputData(source=p, kind="points", points=pts, n_source_points=n_source)
+        return Observation(points=pts, source=p, n_source_points=n_source)
 
     depth = _depth_metres(depth_raw, depth_scale, f"{p}: depth")
     K = K_override
@@ -859,245 +754,14 @@ def load_input(
         if not (m & np.isfinite(depth) & (depth > 0)).any():
             raise ValueError("mask: no valid depth value inside the mask")
     rgb = data.get("rgb")
-    return InputData(
-        source=p,
-        kind="depth",
+    return Observation(
         depth=depth,
         K=K,
         mask=m,
-        segmap=segmap,
         rgb=None if rgb is None else np.asarray(rgb),
+        source=p,
+        meta={} if segmap is None else {"segmap": segmap},
     )
-
-
-# --------------------------------------------------------------------------------------------- GraspNet
-
-#: GraspNet-API's gripper height (its gripper frame's z extent, our y), metres.
-GRASPNET_HEIGHT: float = 0.02
-#: GraspNet-API's distance from the grasp point back to the inner palm face ("depth_base"), metres.
-GRASPNET_DEPTH_BASE: float = 0.02
-#: Default GraspNet depth (grasp point to finger tips) that makes GraspNet's gripper model span the
-#: Panda's finger length: palm face at finger_joint_z (0.0584), tips at finger_tip_z (0.112204), i.e.
-#: 0.112204 - 0.0584 - 0.02 = 0.033804 m.
-GRASPNET_DEPTH: float = PANDA.finger_tip_z - PANDA.finger_joint_z - GRASPNET_DEPTH_BASE
-#: (3, 3) permutation with R_graspnet = R_ours @ P: columns (approach, closing, approach x closing) =
-#: our (z, x, y).
-_P_GRASPNET = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
-
-
-def poses_to_graspnet(
-    poses: np.ndarray,
-    openings: np.ndarray,
-    scores: np.ndarray,
-    depth: float = GRASPNET_DEPTH,
-    height: float = GRASPNET_HEIGHT,
-    object_ids: int | np.ndarray = -1,
-) -> np.ndarray:
-    """Convert our gripper poses to a GraspNet-API ``GraspGroup`` array.
-
-    Layout per row (graspnetAPI ``Grasp``): ``[score, width, height, depth, rotation (9, row-major),
-    translation (3), object_id]``. GraspNet's gripper frame has x = approach, y = closing direction, z
-    = x cross y; its translation is the grasp point with the finger tips ``depth`` ahead along x and
-    the inner palm face ``0.02`` (depth_base) behind it; ``width`` is the finger opening.
-
-    From our frame (+z approach, +x closing, origin at the hand base; tips at z = 0.112204)::
-
-        R_gn = [R[:, 2], R[:, 0], R[:, 1]]            (= R @ P, a proper rotation)
-        t_gn = t + (finger_tip_z - depth) * R[:, 2]   (the tips coincide)
-        width = opening
-
-    With the default depth 0.033804, GraspNet's palm face (t_gn - 0.02 x) lands on the Panda's finger
-    base (z = 0.0584) as well; ``depth = 0.112204 - 0.1034 = 0.0088`` instead puts ``t_gn`` at the
-    centre between the finger pads (our contact-line centre).
-
-    Args:
-        poses: (M, 4, 4) gripper poses (ours) in some frame F (GraspNet uses the camera frame).
-        openings: (M,) finger openings in metres (``opening_from_width(width)``).
-        scores: (M,) scores.
-        depth: GraspNet depth in metres (grasp point to finger tips).
-        height: GraspNet gripper height in metres.
-        object_ids: an int for all rows or (M,) ints.
-
-    Returns:
-        (M, 17) float64 array, loadable by ``graspnetAPI.GraspGroup(array)`` or from ``np.save``'s file
-        by ``GraspGroup().from_npy(path)``.
-    """
-    poses = np.asarray(poses, dtype=np.float64)
-    if poses.ndim != 3 or poses.shape[1:] != (4, 4):
-        raise ValueError(f"poses: expected shape (M, 4, 4), got {poses.shape}")
-    m = len(poses)
-    op = np.asarray(openings, dtype=np.float64).reshape(-1)
-    sc = np.asarray(scores, dtype=np.float64).reshape(-1)
-    if op.shape != (m,):
-        raise ValueError(f"openings: expected shape ({m},), got {op.shape}")
-    if sc.shape != (m,):
-        raise ValueError(f"scores: expected shape ({m},), got {sc.shape}")
-    ids = np.broadcast_to(np.asarray(object_ids, dtype=np.float64), (m,))
-    R = poses[:, :3, :3]
-    a = R[:, :, 2]
-    out = np.zeros((m, 17))
-    out[:, 0] = sc
-    out[:, 1] = op
-    out[:, 2] = height
-    out[:, 3] = depth
-    out[:, 4:13] = (R @ _P_GRASPNET).reshape(m, 9)
-    out[:, 13:16] = poses[:, :3, 3] + (PANDA.finger_tip_z - depth) * a
-    out[:, 16] = ids
-    return out
-
-
-def graspnet_to_poses(array: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Inverse of :func:`poses_to_graspnet` (each row's own depth).
-
-    Args:
-        array: (M, 17) GraspNet-API grasp array.
-
-    Returns:
-        ``(poses, openings, scores)``: (M, 4, 4) our gripper poses, (M,) openings, (M,) scores.
-    """
-    g = np.asarray(array, dtype=np.float64)
-    if g.ndim != 2 or g.shape[1] != 17:
-        raise ValueError(f"array: expected shape (M, 17), got {g.shape}")
-    m = len(g)
-    R = g[:, 4:13].reshape(m, 3, 3) @ _P_GRASPNET.T
-    poses = np.tile(np.eye(4), (m, 1, 1))
-    poses[:, :3, :3] = R
-    poses[:, :3, 3] = g[:, 13:16] - (PANDA.finger_tip_z - g[:, 3:4]) * R[:, :, 2]
-    return poses, g[:, 1].copy(), g[:, 0].copy()
-
-
-# ------------------------------------------------------------------------------------------------ output
-
-
-def _pose_entry(T: np.ndarray) -> dict[str, Any]:
-    return {
-        "pose": T.tolist(),
-        "position": T[:3, 3].tolist(),
-        "quaternion_xyzw": np.asarray(matrix_to_quaternion(T[:3, :3])).tolist(),
-    }
-
-
-def write_results(
-    out_dir: PathLike,
-    poses: np.ndarray,
-    scores: np.ndarray,
-    widths: np.ndarray,
-    *,
-    final_scores: np.ndarray | None = None,
-    contacts: np.ndarray | None = None,
-    T_robot_camera: np.ndarray | None = None,
-    object_id: int = -1,
-    name: str = "grasps",
-    formats: Sequence[str] = ("json", "npz", "graspnet"),
-    metadata: Mapping[str, Any] | None = None,
-    graspnet_depth: float = GRASPNET_DEPTH,
-) -> dict[str, Path]:
-    """Write planned grasps as JSON, NPZ and/or a GraspNet-API array.
-
-    Args:
-        out_dir: output folder (created if missing).
-        poses: (M, 4, 4) gripper poses in the camera frame (un-centred), metres, rank order.
-        scores: (M,) network scores.
-        widths: (M,) predicted contact widths in metres; the commanded opening is
-            ``min(width + 0.005, 0.08)``.
-        final_scores: (M,) scores after the score filter (default: ``scores``).
-        contacts: (M, 3) contact points in the camera frame.
-        T_robot_camera: (4, 4) camera pose in the robot base frame; adds robot-frame poses.
-        object_id: the target's id for the GraspNet array.
-        name: file name stem: ``<name>.json``, ``<name>.npz``, ``<name>_graspnet.npy``.
-        formats: any of ``"json"``, ``"npz"``, ``"graspnet"``.
-        metadata: extra JSON-serialisable information stored in the JSON and NPZ files.
-        graspnet_depth: the GraspNet depth of :func:`poses_to_graspnet`.
-
-    Returns:
-        ``{format: path}`` of the files written.
-    """
-    poses = np.asarray(poses, dtype=np.float64)
-    if poses.ndim != 3 or poses.shape[1:] != (4, 4):
-        raise ValueError(f"poses: expected shape (M, 4, 4), got {poses.shape}")
-    m = len(poses)
-
-    def vec(x: object, nm: str, shape: tuple[int, ...]) -> np.ndarray:
-        arr = np.asarray(x, dtype=np.float64)
-        if arr.shape != shape:
-            raise ValueError(f"{nm}: expected shape {shape}, got {arr.shape}")
-        if not np.isfinite(arr).all():
-            raise ValueError(f"{nm}: contains NaN or inf")
-        return arr
-
-    if not np.isfinite(poses).all():
-        raise ValueError("poses: contains NaN or inf")
-    s = vec(scores, "scores", (m,))
-    w = vec(widths, "widths", (m,))
-    fs = s if final_scores is None else vec(final_scores, "final_scores", (m,))
-    c = None if contacts is None else vec(contacts, "contacts", (m, 3))
-    T = None if T_robot_camera is None else vec(T_robot_camera, "T_robot_camera", (4, 4))
-    unknown = set(formats) - {"json", "npz", "graspnet"}
-    if unknown:
-        raise ValueError(f"formats: unknown {sorted(unknown)} (expected json, npz, graspnet)")
-    openings = np.asarray(opening_from_width(w), dtype=np.float64)
-    poses_robot = None if T is None else T @ poses
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    written: dict[str, Path] = {}
-    meta = dict(metadata or {})
-
-    if "json" in formats:
-        grasps = []
-        for i in range(m):
-            g: dict[str, Any] = {
-                "rank": i,
-                "score": float(s[i]),
-                "final_score": float(fs[i]),
-                "width": float(w[i]),
-                "opening": float(openings[i]),
-                "camera": _pose_entry(poses[i]),
-            }
-            if c is not None:
-                g["contact"] = c[i].tolist()
-            if poses_robot is not None:
-                g["robot"] = _pose_entry(poses_robot[i])
-            grasps.append(g)
-        doc = {
-            "format": "pcfgrasp-grasps",
-            "version": 1,
-            "units": "metres",
-            "frames": {
-                "camera": "OpenCV camera frame of the input (x right, y down, z forward)",
-                "robot": "robot base frame (only with T_robot_camera)",
-                "gripper": "ACRONYM Panda: origin at the hand base, +z approach, +x closing; "
-                f"finger pads at z = {GRIPPER_DEPTH}",
-            },
-            "quaternion_order": "xyzw",
-            "T_robot_camera": None if T is None else T.tolist(),
-            "metadata": meta,
-            "grasps": grasps,
-        }
-        path = out / f"{name}.json"
-        path.write_text(json.dumps(doc, indent=1, allow_nan=False))
-        written["json"] = path
-    if "npz" in formats:
-        arrays: dict[str, np.ndarray] = {
-            "poses_camera": poses,
-            "scores": s,
-            "final_scores": fs,
-            "widths": w,
-            "openings": openings,
-            "metadata_json": np.array(json.dumps(meta)),
-        }
-        if c is not None:
-            arrays["contacts"] = c
-        if T is not None:
-            arrays["T_robot_camera"] = T
-            arrays["poses_robot"] = poses_robot  # type: ignore[assignment]
-        path = out / f"{name}.npz"
-        np.savez(path, **arrays)
-        written["npz"] = path
-    if "graspnet" in formats:
-        path = out / f"{name}_graspnet.npy"
-        np.save(path, poses_to_graspnet(poses, openings, fs, depth=graspnet_depth, object_ids=object_id))
-        written["graspnet"] = path
-    return written
 
 
 def read_results(path: PathLike) -> dict[str, Any]:

@@ -14,7 +14,7 @@ The base is held by a ``JOINT_FIXED`` constraint to the world whose target is mo
 ``changeConstraint``: the hand follows a prescribed path (kinematically driven) yet pushes on, and is
 pushed by, the object through the physics solver. The constraint's error reduction is PyBullet's global
 ``erp`` (``setPhysicsEngineParameter(erp=...)``); at the default 0.2 the hand lags a moving target by
-about four steps, so :class:`~pcfgrasp.simulation.grasp_check.GraspSimulator` raises it.
+about four steps, so :class:`~pcfgrasp.physics.shake.GraspSimulator` raises it.
 """
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ def pose_to_pybullet(pose: np.ndarray) -> tuple[list[float], list[float]]:
     return pose[:3, 3].tolist(), np.asarray(matrix_to_quaternion(pose[:3, :3])).tolist()
 
 
-def _pybullet_to_pose(pos: object, quat: object) -> np.ndarray:
+def pybullet_to_pose(pos: object, quat: object) -> np.ndarray:
     out = np.eye(4)
     out[:3, :3] = np.asarray(quaternion_to_matrix(np.asarray(quat, dtype=np.float64)))
     out[:3, 3] = np.asarray(pos, dtype=np.float64)
@@ -252,7 +252,7 @@ class PandaHand:
     def pose(self) -> np.ndarray:
         """(4, 4) current base (gripper) pose in the world."""
         pos, quat = self.client.getBasePositionAndOrientation(self.body)
-        return _pybullet_to_pose(pos, quat)
+        return pybullet_to_pose(pos, quat)
 
     def finger_contact(self, body: int, tolerance: float = 0.001) -> tuple[bool, bool]:
         """Whether each finger touches ``body`` (a contact point of the last step within ``tolerance`` m)."""

@@ -8,8 +8,8 @@ import trimesh
 
 from pcfgrasp.camera import depth_to_points
 from pcfgrasp.data.objects import ObjectSpec
+from pcfgrasp.evaluation.cell import CellConfig, RobotCell, camera_pose
 from pcfgrasp.geometry import transform_points
-from pcfgrasp.simulation.cell import CellConfig, RobotCell, camera_pose
 
 
 def _box(size: float = 0.05, density: float = 400.0) -> ObjectSpec:
@@ -71,14 +71,14 @@ def test_observation_matches_the_world(cell):
     """Back-projected object pixels, moved to the robot frame, lie on the box's simulated surface."""
     c, oid = cell
     obs = c.observe()
-    assert obs.visible[oid] > 300
-    mask = obs.mask(oid)
+    assert obs.meta["visible"][oid] > 300
+    mask = obs.replace(segment_id=oid).target_mask() & (obs.depth > 0)
     pts_cam = depth_to_points(np.where(mask, obs.depth, 0), obs.K)
     pts = transform_points(obs.T_robot_camera, pts_cam)
     box = c.objects[oid].world_mesh(c.client)
     _, dist, _ = trimesh.proximity.closest_point(box, pts)
     assert np.percentile(dist, 95) < 0.002
-    table = obs.segmentation == 0
+    table = obs.segmap == 0
     assert table.sum() > 1000  # the table is visible around the object
 
 

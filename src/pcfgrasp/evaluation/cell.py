@@ -17,7 +17,7 @@ default.
 
 Grasp execution (:meth:`RobotCell.execute`):
 
-1. inverse kinematics (:class:`pcfgrasp.inference.filters.PandaIK`, verified by forward kinematics) of
+1. inverse kinematics (:class:`pcfgrasp.arm.PandaIK`, verified by forward kinematics) of
    the pre-grasp (``pregrasp_offset`` behind the grasp along -approach) and of the grasp; failure or joint
    limits: ``"unreachable"``;
 2. the arm is placed at the pre-grasp configuration, fingers open (collision-free motion planning from
@@ -34,13 +34,14 @@ Grasp execution (:meth:`RobotCell.execute`):
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
 import pybullet
 import trimesh
 
+from pcfgrasp.arm import PANDA_READY, PandaIK, pregrasp_poses
 from pcfgrasp.camera import REALSENSE_D435, Intrinsics, look_at
 from pcfgrasp.data.noise import GaussianNoise, SensorNoise, add_depth_noise
 from pcfgrasp.data.objects import ObjectSpec
@@ -48,16 +49,16 @@ from pcfgrasp.data.render import Renderer
 from pcfgrasp.data.scenes import stable_pose
 from pcfgrasp.geometry import quaternion_to_matrix
 from pcfgrasp.gripper import T_GRIPPER_HAND, panda_urdf_path
-from pcfgrasp.inference.filters import PANDA_READY, PandaIK, check_rigid, pregrasp_poses
-from pcfgrasp.simulation.bodies import RigidBody, rigid_body
-from pcfgrasp.simulation.hand import new_client
+from pcfgrasp.observation import Observation
+from pcfgrasp.physics.bodies import RigidBody, rigid_body
+from pcfgrasp.physics.hand import new_client
+from pcfgrasp.validation import check_bool, check_choice, check_int, check_number, check_pair, check_rigid
 
 __all__ = [
     "CAMERA_PLACEMENTS",
     "FAILURE_CAUSES",
     "CellConfig",
     "ExecutionResult",
-    "Observation",
     "RobotCell",
 ]
 
@@ -66,25 +67,19 @@ CAMERA_PLACEMENTS: tuple[str, ...] = ("opposite", "right", "robot")
 #: the experiments when a method returned nothing.
 FAILURE_CAUSES: tuple[str, ...] = ("unreachable", "collision", "empty", "slipped", "no_grasp")
 TABLE_ID = 0
-
-
-def _pair(value: object, name: str) -> tuple[float, float]:
-    try:
-        a, b = (float(v) for v in value)  # type: ignore[union-attr]
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name}: expected (min, max), got {value!r}") from exc
-    if not (math.isfinite(a) and math.isfinite(b)) or a > b:
-        raise ValueError(f"{name}: expected finite (min, max) with min <= max, got {value!r}")
-    return a, b
+#: ``CellConfig.noise`` choices.
+_NOISE_MODELS: tuple[str, ...] = ("sensor", "gaussian", "none")
 
 
 @dataclass(frozen=True)
 class CellConfig:
     """Settings of the simulated cell (SI units: metres, seconds, newtons, radians unless noted).
 
-    Attributes:
+    Table and workspace (robot frame):
         table_x, table_y: table top extent in the robot frame (the top is z = 0).
         workspace_x, workspace_y: where object centres are placed (within the Panda's comfortable reach).
+
+    Camera (the paper's Fig. 8, METHOD.md section 6):
         camera: ``"opposite"``, ``"right"`` or ``"robot"`` (see the module docstring).
         camera_distance: camera distance from the workspace centre (training views: 0.9-1.3).
         camera_elevation_deg: camera elevation above the table plane, degrees.
@@ -93,112 +88,114 @@ class CellConfig:
         intrinsics: camera model (RealSense D435, 640x480).
         noise: depth noise: ``"sensor"`` (multiplicative + correlated + edge dropout, the data issue's
             heavier model), ``"gaussian"`` (METHOD.md) or ``"none"``.
+
+    Physics:
         time_step: physics step (PyBullet's default 1/240).
         solver_iterations: PyBullet solver iterations.
         settle_time: how long dropped objects settle before the camera captures.
+
+    Objects and friction:
         object_friction: Coulomb friction of the objects (ACRONYM's labels assume 1.0 with fingers of 1.0).
         finger_friction: friction of the finger pads.
         object_density: kg/m^3 for objects without a given mass (ACRONYM: 150).
+
+    Approach (execution steps 1-3 of the module docstring):
         pregrasp_offset: pre-grasp distance behind the grasp along -approach (the issue: 10 cm).
         approach_time: duration of the approach from pre-grasp to grasp.
         approach_waypoints: Cartesian waypoints of the approach, each solved by IK.
+
+    Closing (step 4):
         close_speed: finger closing speed of the approach phase, m/s (Franka hand: 0.1 m/s).
-        close_force: force limit of the closing velocity motor, N (small, see ShakeTestConfig).
+        close_force: force limit of the closing velocity motor, N (small; why: ``docs/measurements.md``,
+            section "Shake test").
         grip_force: squeezing force per finger, N (the Franka hand's continuous 70 N).
         close_time: time limit of the closing phase; squeeze_time: force ramp + hold.
+
+    Lift and shake (step 5):
         lift_height: lift distance (>= 0.15 as the issue asks); lift_time: its duration.
         hold_time: hold at the top before shaking.
         shake_amplitude: vertical shake amplitude; shake_frequency (Hz) and shake_cycles.
+
+    Outcome checks:
         max_push: a target pushed further than this before closing counts as a collision.
         min_opening: a final opening below this means the fingers closed on nothing.
+
+    Robot driver:
         arm_position_gain: gain of PyBullet's joint position controllers (tracking of the waypoints).
         open_fully: approach with the fingers fully open (0.08 m) whatever opening the planner commands,
             as a robot driver that always opens the hand before a grasp would; False (default): the
             planner's opening, clipped to [0.01, 0.08].
     """
 
+    # -- table and workspace (robot frame)
     table_x: tuple[float, float] = (0.15, 1.1)
     table_y: tuple[float, float] = (-0.6, 0.6)
     workspace_x: tuple[float, float] = (0.45, 0.6)
     workspace_y: tuple[float, float] = (-0.12, 0.12)
+    # -- camera
     camera: str = "opposite"
     camera_distance: float = 1.0
     camera_elevation_deg: float = 40.0
     camera_jitter: float = 0.02
     intrinsics: Intrinsics = REALSENSE_D435
     noise: str = "sensor"
+    # -- physics
     time_step: float = 1.0 / 240.0
     solver_iterations: int = 50
     settle_time: float = 0.6
+    # -- objects and friction
     object_friction: float = 1.0
     finger_friction: float = 1.0
     object_density: float = 150.0
+    # -- approach
     pregrasp_offset: float = 0.1
     approach_time: float = 1.0
     approach_waypoints: int = 10
+    # -- closing
     close_speed: float = 0.1
     close_force: float = 5.0
     grip_force: float = 70.0
     close_time: float = 0.6
     squeeze_time: float = 0.2
+    # -- lift and shake
     lift_height: float = 0.15
     lift_time: float = 1.5
     hold_time: float = 0.5
     shake_amplitude: float = 0.02
     shake_frequency: float = 2.0
     shake_cycles: int = 2
+    # -- outcome checks
     max_push: float = 0.02
     min_opening: float = 0.001
+    # -- robot driver
     arm_position_gain: float = 0.3
     open_fully: bool = False
 
     def __post_init__(self) -> None:
+        put = object.__setattr__
         for name in ("table_x", "table_y", "workspace_x", "workspace_y"):
-            object.__setattr__(self, name, _pair(getattr(self, name), name))
-        if self.camera not in CAMERA_PLACEMENTS:
-            raise ValueError(f"camera: expected one of {CAMERA_PLACEMENTS}, got {self.camera!r}")
-        if self.noise not in ("sensor", "gaussian", "none"):
-            raise ValueError(f"noise: expected 'sensor', 'gaussian' or 'none', got {self.noise!r}")
+            put(self, name, check_pair(getattr(self, name), name))
+        check_choice(self.camera, "camera", CAMERA_PLACEMENTS)
+        check_choice(self.noise, "noise", _NOISE_MODELS)
         if not isinstance(self.intrinsics, Intrinsics):
             raise ValueError(f"intrinsics: expected an Intrinsics, got {type(self.intrinsics).__name__}")
-        positive = (
-            "camera_distance",
-            "time_step",
-            "settle_time",
-            "object_friction",
-            "finger_friction",
-            "object_density",
-            "approach_time",
-            "close_speed",
-            "close_force",
-            "grip_force",
-            "close_time",
-            "squeeze_time",
-            "lift_time",
-            "shake_frequency",
-            "max_push",
-            "arm_position_gain",
-        )
-        for name in positive:
-            v = getattr(self, name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
-                raise ValueError(f"{name}: expected a positive number, got {v!r}")
-        for name in ("camera_jitter", "pregrasp_offset", "hold_time", "shake_amplitude", "min_opening"):
-            v = getattr(self, name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"{name}: expected a non-negative number, got {v!r}")
-        if not 0 < self.camera_elevation_deg < 90:
-            raise ValueError(
-                f"camera_elevation_deg: expected (0, 90) degrees, got {self.camera_elevation_deg}"
-            )
-        if not isinstance(self.open_fully, bool):
-            raise ValueError(f"open_fully: expected True or False, got {self.open_fully!r}")
-        if not self.lift_height >= 0.15:
-            raise ValueError(f"lift_height: expected at least 0.15 m, got {self.lift_height}")
-        for name in ("solver_iterations", "approach_waypoints", "shake_cycles"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < (0 if name == "shake_cycles" else 1):
-                raise ValueError(f"{name}: expected a positive integer, got {v!r}")
+        positive = ("camera_distance", "time_step", "settle_time", "object_friction", "finger_friction",
+                    "object_density", "approach_time", "close_speed", "close_force", "grip_force",
+                    "close_time", "squeeze_time", "lift_time", "shake_frequency", "max_push",
+                    "arm_position_gain")
+        non_negative = ("camera_jitter", "pregrasp_offset", "hold_time", "shake_amplitude", "min_opening")
+        numbers = [(name, 0.0, math.inf, "a positive number", True) for name in positive]
+        numbers += [(name, 0.0, math.inf, "a non-negative number", False) for name in non_negative]
+        numbers += [("camera_elevation_deg", 0.0, math.nextafter(90.0, 0.0), "(0, 90) degrees", True),
+                    ("lift_height", 0.15, math.inf, "at least 0.15 m", False)]
+        for name, lo, hi, what, open_lo in numbers:
+            value = getattr(self, name)
+            number = check_number(value, name, lo, hi, what, open_lo=open_lo)
+            if not isinstance(value, int | float):  # Python numbers stay as given (to_dict: setup ids)
+                put(self, name, number)
+        check_bool(self.open_fully, "open_fully")
+        for name, lowest in (("solver_iterations", 1), ("approach_waypoints", 1), ("shake_cycles", 0)):
+            put(self, name, check_int(getattr(self, name), name, lowest))
 
     @property
     def workspace_centre(self) -> np.ndarray:
@@ -231,38 +228,6 @@ def camera_pose(
         eye = eye + rng.uniform(-config.camera_jitter, config.camera_jitter, 3)
         look = look + rng.uniform(-config.camera_jitter, config.camera_jitter, 3)
     return look_at(eye, look)
-
-
-@dataclass
-class Observation:
-    """One camera capture of the cell.
-
-    Attributes:
-        depth: (H, W) float32 depth in metres (0 = invalid), noisy as configured.
-        segmentation: (H, W) int32 ids: -1 nothing, 0 table, ``k >= 1`` the object with that id.
-        K: (3, 3) camera matrix.
-        T_robot_camera: (4, 4) OpenCV camera pose in the robot base frame.
-        visible: object id -> number of its pixels with valid depth.
-    """
-
-    depth: np.ndarray
-    segmentation: np.ndarray
-    K: np.ndarray
-    T_robot_camera: np.ndarray
-    visible: dict[int, int] = field(default_factory=dict)
-
-    def mask(self, object_id: int) -> np.ndarray:
-        """(H, W) bool mask of one object's valid pixels."""
-        return (self.segmentation == object_id) & (self.depth > 0)
-
-    def scene_points(self, max_points: int = 20_000, seed: int = 0) -> np.ndarray:
-        """(P, 3) camera-frame points of every valid pixel (a random subset of at most ``max_points``)."""
-        from pcfgrasp.camera import depth_to_points
-
-        pts = depth_to_points(self.depth, self.K)
-        if len(pts) > max_points:
-            pts = pts[np.random.default_rng(seed).choice(len(pts), max_points, replace=False)]
-        return pts
 
 
 @dataclass
@@ -452,7 +417,14 @@ class RobotCell:
 
     # -------------------------------------------------------------------------------------------- camera
     def observe(self, seed: int | None = None) -> Observation:
-        """Render depth (with the configured noise) and segmentation of the table and objects."""
+        """Render depth (with the configured noise) and segmentation of the table and objects.
+
+        Returns:
+            An :class:`~pcfgrasp.observation.Observation`: (H, W) float32 depth in metres (0 = invalid),
+            ``segmap`` (H, W) int32 ids (-1 nothing, 0 table, ``k >= 1`` the object with that id; choose
+            the target with ``obs.replace(segment_id=k)``), ``K``, ``T_robot_camera`` and
+            ``meta["visible"]``: object id -> number of its pixels with valid depth.
+        """
         cfg = self.config
         ids = sorted(self.objects)
         meshes = [self.table_mesh] + [self.objects[i].world_mesh(self.client) for i in ids]
@@ -464,7 +436,8 @@ class RobotCell:
         depth = add_depth_noise(depth, rng, model).astype(np.float32)
         visible = {i: int(np.count_nonzero((seg == i) & (depth > 0))) for i in ids}
         return Observation(
-            depth, seg.astype(np.int32), cfg.intrinsics.K.copy(), T_world_camera.copy(), visible
+            depth=depth, K=cfg.intrinsics.K.copy(), segmap=seg.astype(np.int32),
+            T_robot_camera=T_world_camera.copy(), source="cell", meta={"visible": visible},
         )
 
     # ----------------------------------------------------------------------------------------------- arm

@@ -19,11 +19,12 @@ import pybullet
 import trimesh
 
 from pcfgrasp.geometry import matrix_to_quaternion, quaternion_to_matrix
+from pcfgrasp.physics.shapes import surface_patches
 
 __all__ = ["RigidBody", "collision_parts", "compound_shape", "rigid_body"]
 
-#: Meshes with more faces are decimated (quadric, fast-simplification) before the plates are built; the
-#: plates of a 75k-face mug took 30-60 s, the decimated 8k-face version about 4 s.
+#: Meshes with more faces are decimated (quadric, fast-simplification) before the plates are built (why:
+#: ``docs/measurements.md``, section "Collision plates").
 MAX_COLLISION_FACES = 12_000
 _DECIMATE_TO = 8_000
 _PARTS_CACHE: OrderedDict[str, list[trimesh.Trimesh]] = OrderedDict()
@@ -81,13 +82,11 @@ def collision_parts(
         mesh: the mesh in the body frame, metres.
         collision: ``"patches"`` or ``"hull"`` (see :func:`rigid_body`).
         patch_args: ``(flatness, max_angle, thickness)`` of
-            :func:`~pcfgrasp.simulation.grasp_check.surface_patches`.
+            :func:`~pcfgrasp.physics.shapes.surface_patches`.
 
     Returns:
         The convex parts (trimesh meshes, body frame).
     """
-    from pcfgrasp.simulation.grasp_check import surface_patches
-
     if collision == "hull":
         return [mesh.convex_hull]
     h = hashlib.sha1(np.ascontiguousarray(mesh.vertices, dtype=np.float64).tobytes())
@@ -175,7 +174,7 @@ def rigid_body(
         friction: Coulomb friction coefficient.
         spinning_friction: torsional friction, m.
         collision: ``"patches"`` (thin convex plates along the surface, keeps cavities and thin walls;
-            :func:`pcfgrasp.simulation.grasp_check.surface_patches`) or ``"hull"`` (one convex hull).
+            :func:`pcfgrasp.physics.shapes.surface_patches`) or ``"hull"`` (one convex hull).
         patch_args: ``(flatness, max_angle, thickness)`` of the plates.
 
     Returns:

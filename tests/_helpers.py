@@ -1,4 +1,5 @@
-"""Tiny networks and data sets shared by the training tests (imported by the other test_training_* files)."""
+"""Helpers shared by the test modules (``from _helpers import ...``); not a test module, so pytest does not
+collect it: tiny networks and data sets of the training tests and the one-torch-thread limit."""
 
 from __future__ import annotations
 
@@ -6,12 +7,11 @@ import contextlib
 from collections.abc import Iterator
 from pathlib import Path
 
-import numpy as np
 import torch
 
 from pcfgrasp.models.config import CompletionConfig, GraspNetConfig, PCFLayerConfig, SetAbstractionConfig
 from pcfgrasp.training.config import AugmentConfig, TrainConfig
-from pcfgrasp.training.dataset import ViewDataset, make_synthetic_dataset
+from pcfgrasp.training.dataset import make_synthetic_dataset
 
 TINY_POINTS = 128
 TINY_COMPLETION = 256
@@ -19,7 +19,9 @@ TINY_COMPLETION = 256
 
 @contextlib.contextmanager
 def one_thread() -> Iterator[None]:
-    """Run torch on one thread: tiny networks are many times faster so on a busy 2-core machine."""
+    """Run torch on one intra-op thread, restoring the old count after: tiny networks are many times faster so
+    on a busy 2-core machine (two OpenMP threads wait on each other). ``conftest.py`` holds it for the whole
+    session."""
     before = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
@@ -85,20 +87,3 @@ def tiny_config(stage: str, data: Path, out: Path, **overrides) -> TrainConfig:
     )
     base.update(overrides)
     return TrainConfig(**base)
-
-
-def test_synthetic_dataset_is_consistent(tmp_path) -> None:
-    root = tiny_data(tmp_path / "data", train=2, val=1, views=2)
-    assert (root / "manifest.json").is_file()
-    ds = ViewDataset(root, "train")
-    assert len(ds) == 4 and len(ds.shards) == 2
-    s = ds[3]
-    assert s["points"].shape == (TINY_POINTS, 3) and s["completion"].shape == (TINY_COMPLETION, 3)
-    # Grasp contacts lie on the object surface: each is near a completion sample of the same view.
-    cp = s["contact_points"].reshape(-1, 3)
-    d = np.linalg.norm(cp[:, None] - s["completion"][None], axis=-1).min(axis=1)
-    assert d.max() < 0.02
-    np.testing.assert_allclose(
-        np.linalg.norm(s["contact_points"][:, 1] - s["contact_points"][:, 0], axis=1), s["width"], atol=1e-5
-    )
-    assert np.abs((s["approach"] * s["baseline"]).sum(-1)).max() < 1e-5

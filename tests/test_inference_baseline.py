@@ -12,30 +12,17 @@ import math
 
 import numpy as np
 import pytest
-import torch
 
 from pcfgrasp.camera import depth_to_points
 from pcfgrasp.geometry.grasp import GRIPPER_DEPTH
+from pcfgrasp.inference.baseline import AntipodalPlanner
 from pcfgrasp.inference.filters import collision_counts, score_filter
-from pcfgrasp.inference.planner import PlanResult
-from pcfgrasp.simulation.baselines import (
-    AntipodalBaselineConfig,
-    AntipodalPlanner,
-    antipodal_cloud_grasps,
-    estimate_normals,
-)
+from pcfgrasp.inference.geometric import AntipodalBaselineConfig, antipodal_cloud_grasps, estimate_normals
+from pcfgrasp.inference.result import PlanResult
+from pcfgrasp.observation import Observation
 
 FAST = AntipodalBaselineConfig(n_points=512, n_pairs=500, mode="antipodal")  # the pair generator alone
 CONE = math.atan(FAST.friction_coef)
-
-
-@pytest.fixture(scope="module", autouse=True)
-def _one_torch_thread():
-    """One torch thread: the 2-core machine is shared (OpenMP threads wait on each other)."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
 
 
 # ------------------------------------------------------------------------------------------------ scenes
@@ -393,7 +380,7 @@ def test_planner_on_a_rendered_depth_image(rendered) -> None:
     depth, K, mask = rendered
     T = _robot_camera()
     planner = AntipodalPlanner(AntipodalBaselineConfig(mode="antipodal"))
-    res = planner.plan(depth=depth, K=K, mask=mask, T_robot_camera=T, max_grasps=20)
+    res = planner.plan(Observation(depth=depth, K=K, mask=mask, T_robot_camera=T), max_grasps=20)
     assert isinstance(res, PlanResult)
     m = len(res)
     assert 0 < m <= 20
@@ -419,8 +406,8 @@ def test_planner_on_a_rendered_depth_image(rendered) -> None:
     assert np.all(collision_counts(res.poses, res.openings, scene, 0.1, 0.0) == 0)
 
     # the score filter re-ranks by the robot-side preference
-    filt = AntipodalPlanner(planner.config, score_filter=True).plan(depth=depth, K=K, mask=mask,
-                                                                   T_robot_camera=T, max_grasps=20)
+    filt = AntipodalPlanner(planner.config, score_filter=True).plan(
+        Observation(depth=depth, K=K, mask=mask, T_robot_camera=T), max_grasps=20)
     assert np.allclose(filt.final_scores, score_filter(filt.poses, filt.scores, T))
     assert np.all(np.diff(filt.final_scores) <= 0)
 
@@ -428,8 +415,8 @@ def test_planner_on_a_rendered_depth_image(rendered) -> None:
 def test_planner_inputs_agree(rendered) -> None:
     depth, K, mask = rendered
     planner = AntipodalPlanner(AntipodalBaselineConfig(n_points=256, n_pairs=200, max_grasps=5))
-    by_mask = planner.plan(depth=depth, K=K, mask=mask)
-    by_seg = planner.plan(depth=depth, K=K, segmap=np.where(mask, 7, 0))
+    by_mask = planner.plan(Observation(depth=depth, K=K, mask=mask))
+    by_seg = planner.plan(Observation(depth=depth, K=K, segmap=np.where(mask, 7, 0)))
     assert np.array_equal(by_mask.poses, by_seg.poses)
     assert by_mask.info["mode"] == "both" and len(by_mask.info["grasp_kinds"]) == len(by_mask)
     assert by_mask.poses_robot is None and by_mask.T_robot_camera is None
@@ -465,8 +452,8 @@ def test_planner_grasps_a_rendered_box_on_a_table() -> None:
     assert mask.sum() > 1500
     T = _robot_camera()
     assert len(AntipodalPlanner(AntipodalBaselineConfig(mode="antipodal")).plan(
-        depth=depth, K=K, mask=mask, max_grasps=10)) == 0
-    res = AntipodalPlanner(score_filter=True).plan(depth=depth, K=K, mask=mask, T_robot_camera=T,
+        Observation(depth=depth, K=K, mask=mask), max_grasps=10)) == 0
+    res = AntipodalPlanner(score_filter=True).plan(Observation(depth=depth, K=K, mask=mask, T_robot_camera=T),
                                                    max_grasps=10)
     assert len(res) > 0 and set(res.info["grasp_kinds"]) == {"region"}
     assert res.info["n_region_grasps"] == len(res) and res.info["n_antipodal_grasps"] == 0
@@ -567,13 +554,13 @@ def test_bad_inputs_name_the_argument(rendered) -> None:
         AntipodalPlanner(score_filter="yes")
     planner = AntipodalPlanner()
     with pytest.raises(ValueError, match=r"^points:"):
-        planner.plan()
+        planner.plan(Observation())
     with pytest.raises(ValueError, match=r"^K:"):
-        planner.plan(depth=depth, mask=mask)
+        planner.plan(Observation(depth=depth, mask=mask))
     with pytest.raises(ValueError, match=r"^mask:"):
-        planner.plan(depth=depth, K=K, mask=mask[:10])
+        planner.plan(Observation(depth=depth, K=K, mask=mask[:10]))
     with pytest.raises(ValueError, match=r"^T_robot_camera:"):
-        planner.plan(pts, T_robot_camera=np.ones((4, 4)))
+        planner.plan(Observation(points=pts, T_robot_camera=np.ones((4, 4))))
     with pytest.raises(ValueError, match=r"^max_grasps:"):
         planner.plan(pts, max_grasps=0)
     with pytest.raises(ValueError, match=r"^points:"):

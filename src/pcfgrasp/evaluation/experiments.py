@@ -45,7 +45,7 @@ from typing import Any
 import numpy as np
 
 from pcfgrasp.data.objects import CATEGORIES, TEST_CATEGORIES, UNSEEN_CATEGORIES, make_object
-from pcfgrasp.simulation.cell import CAMERA_PLACEMENTS, CellConfig, RobotCell
+from pcfgrasp.evaluation.cell import CAMERA_PLACEMENTS, CellConfig, RobotCell
 
 __all__ = [
     "EXPERIMENTS",
@@ -65,9 +65,10 @@ class MethodSpec:
 
     Attributes:
         name: its name in tables.
-        kind: ``"network"`` (a :class:`~pcfgrasp.inference.GraspPlanner` with shipped weights),
-            ``"antipodal"`` (the geometric baseline) or ``"random"`` (untrained random network: harness
-            tests only).
+        kind: ``"network"`` (a :class:`~pcfgrasp.inference.planner.GraspPlanner` with shipped weights),
+            ``"antipodal"`` (the geometric baseline), ``"oracle"``
+            (:class:`~pcfgrasp.evaluation.oracle.OraclePlanner`: the object's own labels in its true pose)
+            or ``"random"`` (untrained random network: harness tests only).
         weights: shipped weights name (``pcfgrasp/weights/<weights>_grasp.safetensors``) or, for
             ``"random"``, the variant.
         score_filter: apply the paper's score filter (METHOD.md section 4).
@@ -113,6 +114,7 @@ METHODS: dict[str, MethodSpec] = {
             "antipodal", "antipodal", "", False, False, "antipodal + closing-region grasps, observed cloud"
         ),
         MethodSpec("antipodal_scf", "antipodal", "", True, False, "geometric baseline + score filter"),
+        MethodSpec("oracle", "oracle", "", False, False, "label grasps of the true resting pose (ceiling)"),
         MethodSpec("random_pcf", "random", "pcf", True, False, "UNTRAINED random PCF network (tests)"),
     )
 }
@@ -244,17 +246,18 @@ def make_planner(
     fields (the antipodal baseline ignores them).
 
     Raises:
-        pcfgrasp.inference.WeightsNotFoundError: a network method whose weights are not installed.
+        pcfgrasp.models.pretrained.WeightsNotFoundError: a network method whose weights are not installed.
     """
     key = (spec.name, weights_dir, collision, opening, closing_min_points, collision_hand)
     if key in _PLANNERS:
         return _PLANNERS[key]
     if spec.kind == "antipodal":
-        from pcfgrasp.simulation.baselines import AntipodalPlanner
+        from pcfgrasp.inference.baseline import AntipodalPlanner
 
         planner = AntipodalPlanner(score_filter=spec.score_filter)
     else:
-        from pcfgrasp.inference.planner import GraspPlanner, PlannerConfig
+        from pcfgrasp.inference.config import PlannerConfig
+        from pcfgrasp.inference.planner import GraspPlanner
 
         cfg = PlannerConfig(
             precision="auto",
@@ -278,7 +281,7 @@ def method_available(name: str, weights_dir: str | None = None) -> tuple[bool, s
     spec = METHODS[name]
     if spec.kind != "network":
         return True, ""
-    from pcfgrasp.inference.planner import pretrained_paths
+    from pcfgrasp.models.pretrained import pretrained_paths
 
     path = pretrained_paths(spec.weights, weights_dir)["grasp"]
     return (True, "") if path.is_file() else (False, f"weights {spec.weights!r} not installed ({path.name})")
@@ -292,9 +295,13 @@ def method_fingerprint(name: str, weights_dir: str | None = None) -> str:
     of earlier weights are rerun rather than mixed into the new results.
     """
     spec = METHODS[name]
+    if spec.kind == "oracle":  # the labeller's settings decide its grasps
+        from pcfgrasp.data.context import ContextLabelConfig
+
+        return "oracle:" + hashlib.sha256(repr(ContextLabelConfig()).encode()).hexdigest()[:12]
     if spec.kind != "network":
         return f"{spec.kind}:{spec.weights}" if spec.weights else spec.kind
-    from pcfgrasp.inference.planner import pretrained_paths
+    from pcfgrasp.models.pretrained import pretrained_paths
 
     paths = pretrained_paths(spec.weights, weights_dir)
     comp = paths["completion"]
@@ -328,14 +335,7 @@ def setup_id(config: ExperimentConfig) -> str:
 
 def _plan(planner: Any, obs: Any, object_id: int, max_grasps: int) -> tuple[Any, str]:
     try:
-        res = planner.plan(
-            depth=obs.depth,
-            K=obs.K,
-            segmap=obs.segmentation,
-            segment_id=object_id,
-            T_robot_camera=obs.T_robot_camera,
-            max_grasps=max_grasps,
-        )
+        res = planner.plan(obs.replace(segment_id=object_id), max_grasps=max_grasps)
     except ValueError as exc:  # too few points, empty mask, ...
         return None, str(exc)
     return res, ""
@@ -356,7 +356,7 @@ def run_trial(
 
     Returns:
         One dict per method: ``method, camera, category, trial, seed, object, outcome`` (``"success"``
-        or a cause of :data:`~pcfgrasp.simulation.cell.FAILURE_CAUSES`), ``detail``, ``lift`` (m),
+        or a cause of :data:`~pcfgrasp.evaluation.cell.FAILURE_CAUSES`), ``detail``, ``lift`` (m),
         ``score`` (final score of the executed grasp), ``n_grasps``, ``plan_ms``, ``sim_s``.
     """
     seed = trial_seed(config.seed, camera, category, trial)
@@ -373,10 +373,20 @@ def run_trial(
             oid = cell.add_object(obj)
             cell.settle()
             obs = cell.observe(seed=seed)
-            planner = make_planner(
-                spec, config.weights_dir, config.collision_filter, config.opening, config.closing_min_points,
-                config.collision_hand,
-            )
+            if spec.kind == "oracle":  # built per trial: it knows the object where the cell left it
+                from pcfgrasp.evaluation.oracle import OraclePlanner
+                from pcfgrasp.inference.config import PlannerConfig
+
+                planner = OraclePlanner(
+                    cell.objects[oid].world_mesh(cell.client), collision=config.collision_filter,
+                    opening=config.opening, planner=PlannerConfig(collision_hand=config.collision_hand),
+                    seed=seed,
+                )
+            else:
+                planner = make_planner(
+                    spec, config.weights_dir, config.collision_filter, config.opening,
+                    config.closing_min_points, config.collision_hand,
+                )
             t1 = time.perf_counter()
             res, err = _plan(planner, obs, oid, config.max_grasps)
             rec["plan_ms"] = (time.perf_counter() - t1) * 1e3
@@ -467,7 +477,7 @@ def run_clutter_round(
         while cell.objects and fails < 2 and len(outcomes) < 2 * n_objects:
             obs = cell.observe(seed=seed + len(outcomes))
             best = None
-            for oid, px in obs.visible.items():
+            for oid, px in obs.meta["visible"].items():
                 if px < min_pixels:
                     continue
                 res, _ = _plan(planner, obs, oid, config.max_grasps)

@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+import itertools
 import json
+from collections import Counter
 from dataclasses import replace
 
+import numpy as np
 import pytest
 
 from pcfgrasp.cli import main
-from pcfgrasp.simulation.cell import CellConfig
-from pcfgrasp.simulation.experiments import (
+from pcfgrasp.evaluation.cell import CellConfig
+from pcfgrasp.evaluation.experiments import (
     EXPERIMENTS,
     METHODS,
     ExperimentConfig,
@@ -37,6 +40,7 @@ def test_every_method_of_every_experiment_is_known():
         assert all(m in METHODS for m in methods)
 
 
+@pytest.mark.slow
 def test_same_scene_for_every_method():
     cfg = ExperimentConfig(methods=("random_pcf", "antipodal"), categories=("apple",), trials=1, workers=1,
                            cell=FAST)
@@ -48,6 +52,7 @@ def test_same_scene_for_every_method():
         assert r["plan_ms"] > 0
 
 
+@pytest.mark.slow
 def test_table1_tiny_runs_and_resumes(tmp_path):
     cfg = ExperimentConfig(experiment="table1", methods=("antipodal", "random_pcf", "pcf"),
                            categories=("apple", "bowl"), trials=1, workers=1, cell=FAST,
@@ -110,6 +115,7 @@ def test_method_fingerprint_follows_the_weights(tmp_path):
     assert method_fingerprint("antipodal") == "antipodal"
 
 
+@pytest.mark.slow
 def test_cameras_tiny(tmp_path):
     cfg = ExperimentConfig(experiment="cameras", methods=("antipodal", "antipodal_scf"), categories=("bowl",),
                            trials=1, workers=1, cell=FAST)
@@ -123,12 +129,25 @@ def test_clutter_tiny(tmp_path):
     cfg = ExperimentConfig(experiment="clutter", methods=("antipodal",), categories=("apple", "bowl", "box"),
                            trials=1, scenarios=("close",), workers=1, cell=FAST)
     s = run_experiment(cfg, tmp_path, progress=False, log=lambda m: None)
+    lines = (tmp_path / "trials.jsonl").read_text().splitlines()
+    assert len(lines) == 1  # one scenario x one round x one method
+    rec = json.loads(lines[0])
+    assert rec["seed"] == trial_seed(0, "clutter", "close", 0)
+    # The scene's count is the first draw of its generator; on this seed every object settles on the table.
+    assert rec["n_objects"] == int(np.random.default_rng([rec["seed"], 7]).integers(6, 9))
+    out = rec["outcomes"]
+    assert rec["attempts"] == len(out) >= 1 and rec["successes"] == out.count("success")
+    assert rec["cleared"] == rec["successes"] / rec["n_objects"]
+    assert rec["attempts"] <= 2 * rec["n_objects"]
+    # A round stops after two consecutive failures: never before its last attempt.
+    assert not any(a != "success" and b != "success" for a, b in itertools.pairwise(out[:-1]))
+    assert s["n_records"] == 1 and s["methods"] == ["antipodal"]
     e = s["clutter"]["antipodal"]["close"]
-    rec = json.loads((tmp_path / "trials.jsonl").read_text().splitlines()[0])
-    assert 6 <= rec["n_objects"] <= 8 or rec["n_objects"] < 6  # objects that fell off are removed
-    assert rec["attempts"] == len(rec["outcomes"]) and rec["successes"] <= rec["attempts"]
-    assert 0.0 <= e["cleared"] <= 1.0
-    assert "cleared %" in (tmp_path / "clutter_table.md").read_text()
+    assert e == dict(rounds=1, success_rate=rec["successes"] / rec["attempts"], cleared=rec["cleared"],
+                     causes=dict(Counter(out)))
+    table = (tmp_path / "clutter_table.md").read_text()
+    assert "cleared %" in table
+    assert f"| antipodal | close | 1 | {100 * e['success_rate']:.1f} | {100 * e['cleared']:.1f} |" in table
 
 
 def test_markdown_of_a_hand_made_summary():
@@ -137,7 +156,7 @@ def test_markdown_of_a_hand_made_summary():
     recs = [dict(method="antipodal", camera="opposite", category=c, trial=t, outcome=o, plan_ms=10.0)
             for c, t, o in [("apple", 0, "success"), ("apple", 1, "slipped"), ("box", 0, "success"),
                             ("box", 1, "success")]]
-    from pcfgrasp.simulation.experiments import summarise
+    from pcfgrasp.evaluation.experiments import summarise
 
     s = summarise(cfg, recs, 1.0)
     assert s["results"]["antipodal"]["unseen"] == 0.5 and s["results"]["antipodal"]["seen"] == 1.0

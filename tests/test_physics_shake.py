@@ -7,15 +7,11 @@ import numpy as np
 import pytest
 import trimesh
 
+from pcfgrasp.evaluation.labeller_agreement import agreement_metrics
 from pcfgrasp.gripper import PANDA
-from pcfgrasp.simulation.grasp_check import (
-    GraspSimulator,
-    ShakeTestConfig,
-    agreement_metrics,
-    check_grasps,
-    surface_patches,
-)
-from pcfgrasp.simulation.hand import PandaHand, new_client
+from pcfgrasp.physics.hand import PandaHand, new_client
+from pcfgrasp.physics.shake import GraspSimulator, ShakeTestConfig, check_grasps
+from pcfgrasp.physics.shapes import surface_patches
 
 SHARED = Path(__file__).resolve().parents[1] / ".." / "shared"
 EXAMPLES = SHARED / "external" / "acronym" / "examples"
@@ -109,6 +105,7 @@ def test_config_validation_and_metrics() -> None:
 
 
 @pytest.mark.skipif(not MUG.is_file(), reason="shared ACRONYM examples not available")
+@pytest.mark.slow
 def test_agreement_on_real_mug_grasps() -> None:
     from pcfgrasp.data.acronym import read_acronym
 
@@ -149,6 +146,7 @@ def test_label_object_end_to_end(tmp_path: Path) -> None:
     assert box.nearest.on_surface(pts)[1].max() < 1e-4
 
 
+@pytest.mark.slow
 def test_label_top_up_verifies_more_until_enough_succeed() -> None:
     """A heavy box (few grasps hold) gets further batches verified, never re-testing a candidate."""
     from pcfgrasp.data.antipodal import AntipodalConfig
@@ -169,7 +167,7 @@ def test_label_top_up_verifies_more_until_enough_succeed() -> None:
 
 
 def test_convex_plate_matches_trimesh_hull() -> None:
-    from pcfgrasp.simulation.grasp_check import _convex_plate
+    from pcfgrasp.physics.shapes import _convex_plate
 
     rng = np.random.default_rng(0)
     pts = rng.normal(size=(60, 3))

@@ -1,4 +1,4 @@
-"""Round-trip and error tests of pcfgrasp.inference.io readers and writers."""
+"""Round-trip and error tests of pcfgrasp.inference.readers and pcfgrasp.inference.writers."""
 
 from __future__ import annotations
 
@@ -13,20 +13,10 @@ from pcfgrasp.errors import InputError
 from pcfgrasp.geometry.grasp import grasp_poses, opening_from_width
 from pcfgrasp.geometry.transforms import make_transform, quaternion_to_matrix, random_rotation
 from pcfgrasp.gripper import PANDA
-from pcfgrasp.inference.io import (
-    GRASPNET_DEPTH,
-    graspnet_to_poses,
-    load_input,
-    poses_to_graspnet,
-    read_intrinsics,
-    read_pcd,
-    read_point_cloud,
-    read_results,
-    write_depth_png,
-    write_point_cloud,
-    write_results,
-)
+from pcfgrasp.inference.graspnet import GRASPNET_DEPTH, graspnet_to_poses, poses_to_graspnet
 from pcfgrasp.inference.preprocess import PreprocessConfig
+from pcfgrasp.inference.readers import load_input, read_intrinsics, read_pcd, read_point_cloud, read_results
+from pcfgrasp.inference.writers import write_depth_png, write_point_cloud, write_results
 
 K = REALSENSE_D435.K
 
@@ -203,7 +193,7 @@ def test_point_cloud_round_trip(tmp_path, suffix, binary):
     np.testing.assert_allclose(back, pts, atol=atol)
     data = load_input(path)
     assert data.kind == "points" and data.points.shape == (200, 3)
-    assert data.object_points().dtype == np.float32
+    assert data.object_points().dtype == np.float64  # as read
 
 
 def test_pcd_reader_handles_extra_fields_and_counts(tmp_path):

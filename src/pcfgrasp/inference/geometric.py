@@ -1,8 +1,9 @@
-"""Non-learned grasp baselines on an observed partial point cloud: antipodal pairs and closing regions.
+"""Geometric grasp candidates on an observed partial point cloud: antipodal pairs and closing regions.
 
-:class:`AntipodalPlanner` is the geometric baseline of the simulation experiments, the floor that learned
-planners must beat (in the spirit of the antipodal / GPD baselines of the VGN and GIGA papers). It ranks
-grasp hypotheses by geometry alone (no learning, no shape completion), from two generators
+:func:`antipodal_cloud_grasps` is the candidate search of the geometric baseline planner
+(:class:`pcfgrasp.inference.baseline.AntipodalPlanner`), the floor that learned planners must beat (in
+the spirit of the antipodal / GPD baselines of the VGN and GIGA papers). It ranks grasp hypotheses by
+geometry alone (no learning, no shape completion), from two generators
 (:attr:`AntipodalBaselineConfig.mode`: ``"antipodal"``, ``"region"`` or ``"both"``, the default):
 
 * **antipodal**: pairs of observed contacts inside each other's friction cones, the way Dex-Net (Mahler et
@@ -96,7 +97,6 @@ import numpy as np
 import torch
 from scipy.spatial import cKDTree
 
-from pcfgrasp.camera import Intrinsics
 from pcfgrasp.geometry.grasp import (
     GRIPPER_DEPTH,
     MAX_OPENING,
@@ -105,29 +105,40 @@ from pcfgrasp.geometry.grasp import (
     opening_from_width,
 )
 from pcfgrasp.gripper import PANDA
-from pcfgrasp.inference.filters import check_rigid, collision_counts, gripper_boxes, score_filter
-from pcfgrasp.inference.planner import PlanResult
-from pcfgrasp.inference.preprocess import (
-    PreprocessConfig,
-    adaptive_outlier_mask,
+from pcfgrasp.inference.filters import collision_counts, gripper_boxes
+from pcfgrasp.validation import (
+    as_array,
+    check_bool,
+    check_choice,
+    check_cloud,
+    check_direction,
+    check_int,
+    check_number,
+    check_numbers,
     check_points,
-    view_points,
 )
 
 __all__ = [
     "KIND_NAMES",
     "MODES",
     "AntipodalBaselineConfig",
-    "AntipodalPlanner",
     "antipodal_cloud_grasps",
     "estimate_normals",
+    "search_grasps",
 ]
+
+
+def _floats(x: object, name: str) -> np.ndarray:
+    return as_array(x, name, "fiu")
+
 
 #: Candidates checked per call of :func:`~pcfgrasp.inference.filters.collision_counts`.
 _COLLISION_BATCH = 64
 
 #: The hypothesis generators :attr:`AntipodalBaselineConfig.mode` selects among.
 MODES: tuple[str, ...] = ("antipodal", "region", "both")
+
+_DISTANCE = "a non-negative distance in metres"
 
 #: Largest ``region_depths`` entry, metres: deeper, the observed surface point would sit at the hand body
 #: (z = 0.066 in the gripper frame) rather than between the fingers (pad centre at z = 0.1034).
@@ -150,76 +161,6 @@ _BEYOND_TIP = 0.01
 KIND_NAMES: tuple[str, ...] = ("antipodal", "region")
 
 
-# ------------------------------------------------------------------------------------------------ checks
-
-
-def _check_int(value: object, name: str, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise ValueError(f"{name}: expected an integer >= {minimum}, got {value!r}")
-    return int(value)
-
-
-def _check_number(value: object, name: str, lo: float, hi: float, what: str) -> float:
-    if isinstance(value, bool):
-        raise ValueError(f"{name}: expected {what}, got {value!r}")
-    try:
-        v = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name}: expected {what}, got {value!r}") from exc
-    if not (math.isfinite(v) and lo <= v <= hi):
-        raise ValueError(f"{name}: expected {what}, got {value!r}")
-    return v
-
-
-def _check_tuple(
-    value: object, name: str, lo: float, hi: float, what: str, open_lo: bool = False, open_hi: bool = False
-) -> tuple[float, ...]:
-    """A non-empty tuple of distinct finite numbers in ``[lo, hi]`` (ends excluded as asked), as floats."""
-    if isinstance(value, (str, bytes)) or not isinstance(value, (tuple, list, np.ndarray)):
-        raise ValueError(f"{name}: expected a non-empty sequence of {what}, got {value!r}")
-    out = tuple(_check_number(v, name, lo, hi, f"a sequence of {what}") for v in value)
-    if not out:
-        raise ValueError(f"{name}: expected a non-empty sequence of {what}, got {value!r}")
-    if (open_lo and min(out) <= lo) or (open_hi and max(out) >= hi):
-        raise ValueError(f"{name}: expected a sequence of {what}, got {value!r}")
-    if len(set(out)) != len(out):
-        raise ValueError(f"{name}: expected distinct values, got {value!r}")
-    return out
-
-
-def _as_float_array(x: object, name: str) -> np.ndarray:
-    if isinstance(x, torch.Tensor):
-        x = x.detach().cpu().numpy()
-    try:
-        arr = np.asarray(x)
-    except Exception as exc:
-        raise ValueError(f"{name}: expected an array of numbers") from exc
-    if arr.dtype.kind not in "fiu":
-        raise ValueError(f"{name}: expected a numeric array, got dtype {arr.dtype}")
-    return arr.astype(np.float64)
-
-
-def _check_direction(x: object, name: str) -> np.ndarray:
-    v = _as_float_array(x, name)
-    if v.shape != (3,) or not np.isfinite(v).all():
-        raise ValueError(f"{name}: expected a finite (3,) direction, got shape {v.shape}")
-    norm = float(np.linalg.norm(v))
-    if norm < 1e-12:
-        raise ValueError(f"{name}: expected a non-zero direction")
-    return v / norm
-
-
-def _check_cloud(x: object, name: str, allow_empty: bool = True) -> np.ndarray:
-    arr = _as_float_array(x, name)
-    if arr.ndim != 2 or arr.shape[1] != 3:
-        raise ValueError(f"{name}: expected shape (P, 3), got {arr.shape}")
-    if not np.isfinite(arr).all():
-        raise ValueError(f"{name}: contains NaN or inf")
-    if not allow_empty and len(arr) == 0:
-        raise ValueError(f"{name}: expected at least one point")
-    return arr
-
-
 # ------------------------------------------------------------------------------------------------ config
 
 
@@ -230,7 +171,7 @@ class AntipodalBaselineConfig:
     The ``region_*`` fields and ``min_region_points`` set the closing-region generator; ``friction_coef``,
     ``min_width``, ``max_width``, the view and collision settings apply to both generators.
 
-    Attributes:
+    Contact pairs and shared geometry (antipodal generator; the friction, widths and view: both):
         n_points: farthest-point samples of the object cloud among which contact pairs are searched
             (all points when the cloud is smaller). The pair search is O(n_points^2).
         normal_k: neighbours (the point itself included) of the PCA normal of each sample, taken from the
@@ -249,9 +190,13 @@ class AntipodalBaselineConfig:
             surface, 180 keeps all.
         view_weight: strength of the view preference in [0, 1]: the score is multiplied by
             ``1 - view_weight * (1 - cos(angle to the view direction)) / 2`` (0: no preference).
+
+    Output:
         max_grasps: default number of grasps returned (>= 1).
         max_per_pair: at most this many grasps are returned per antipodal contact pair (approaches) or
             per region anchor (orientations and depths).
+
+    Collision check (both generators):
         collision: check the open hand against the scene points (recommended; False for ablations).
         collision_margin: clearance added around the hand boxes, metres (except the fingers' inner faces).
         collision_approach: length of the straight approach path checked behind the hand, metres.
@@ -260,10 +205,14 @@ class AntipodalBaselineConfig:
         collision_max_points: the scene cloud, cropped to the hand's reach around the object, is reduced
             to a seeded random subset of this many points.
         max_collision_checks: at most this many candidates are collision-checked per call.
+
+    Randomness and generators:
         seed: seed of the pair subset, the region anchors and the scene subsampling (results are
             deterministic per seed).
         mode: the hypothesis generators: ``"antipodal"`` (observed contact pairs only, the original
             floor), ``"region"`` (GPD's closing-region test only) or ``"both"`` (one ranking).
+
+    Closing-region generator (GPD's hand search, see the module docstring):
         region_samples: anchors (seeded random points of the region cloud) where hands are placed.
         region_depths: distances (metres, each in (0, 0.035]) past the anchor, along the approach, of the
             finger-pad centre; each is one hypothesis. Deeper, the surface point would meet the hand body.
@@ -290,6 +239,7 @@ class AntipodalBaselineConfig:
             region search costs about ``region_samples * orientations * region_max_points``.
     """
 
+    # -- contact pairs and shared geometry
     n_points: int = 1024
     normal_k: int = 20
     n_pairs: int = 2000
@@ -299,16 +249,20 @@ class AntipodalBaselineConfig:
     n_approach: int = 8
     max_view_angle: float = 90.0
     view_weight: float = 0.2
+    # -- output
     max_grasps: int = 50
     max_per_pair: int = 1
+    # -- collision check (both generators)
     collision: bool = True
     collision_margin: float = 0.002
     collision_approach: float = 0.1
     collision_min_points: int = 3
     collision_max_points: int = 20_000
     max_collision_checks: int = 4000
+    # -- randomness and generators
     seed: int = 0
     mode: str = "both"
+    # -- closing-region generator
     region_samples: int = 128
     region_depths: tuple[float, ...] = (0.01, 0.02, 0.03)
     region_tilts: tuple[float, ...] = (0.0,)
@@ -322,74 +276,44 @@ class AntipodalBaselineConfig:
     region_max_points: int = 2048
 
     def __post_init__(self) -> None:
-        _check_int(self.n_points, "n_points", 2)
-        _check_int(self.normal_k, "normal_k", 3)
-        _check_int(self.n_pairs, "n_pairs", 1)
-        _check_int(self.n_approach, "n_approach", 1)
-        _check_int(self.max_grasps, "max_grasps", 1)
-        _check_int(self.max_per_pair, "max_per_pair", 1)
-        _check_int(self.collision_min_points, "collision_min_points", 1)
-        _check_int(self.collision_max_points, "collision_max_points", 1)
-        _check_int(self.max_collision_checks, "max_collision_checks", 1)
-        _check_int(self.seed, "seed", 0)
-        mu = _check_number(self.friction_coef, "friction_coef", 0.0, math.inf, "a positive coefficient")
-        if mu <= 0:
-            raise ValueError(f"friction_coef: expected a positive coefficient, got {self.friction_coef!r}")
-        hi = _check_number(self.max_width, "max_width", 0.0, MAX_OPENING + 1e-12,
-                           f"a width in (0, {MAX_OPENING}] m")
-        if hi <= 0:
-            raise ValueError(f"max_width: expected a width in (0, {MAX_OPENING}] m, got {self.max_width!r}")
-        lo = _check_number(self.min_width, "min_width", 0.0, math.inf, "a non-negative width in metres")
-        if lo >= hi:
-            raise ValueError(f"min_width: expected min_width < max_width ({hi}), got {self.min_width!r}")
-        ang = _check_number(self.max_view_angle, "max_view_angle", 0.0, 180.0, "an angle in (0, 180] degrees")
-        if ang <= 0:
-            raise ValueError(f"max_view_angle: expected an angle in (0, 180] degrees, got {ang!r}")
-        vw = _check_number(self.view_weight, "view_weight", 0.0, 1.0, "a weight in [0, 1]")
-        if not isinstance(self.collision, bool):
-            raise ValueError(f"collision: expected True or False, got {self.collision!r}")
-        margin = _check_number(self.collision_margin, "collision_margin", 0.0, math.inf,
-                               "a non-negative distance in metres")
-        approach = _check_number(self.collision_approach, "collision_approach", 0.0, math.inf,
-                                 "a non-negative distance in metres")
-        if not isinstance(self.mode, str) or self.mode not in MODES:
-            raise ValueError(f"mode: expected one of {', '.join(map(repr, MODES))}, got {self.mode!r}")
-        _check_int(self.region_samples, "region_samples", 1)
-        _check_int(self.region_rotations, "region_rotations", 1)
-        _check_int(self.min_region_points, "min_region_points", 1)
-        _check_int(self.region_max_points, "region_max_points", 16)
-        voxel = _check_number(self.region_voxel, "region_voxel", 0.0, 0.05, "a voxel size in (0, 0.05] m")
-        if voxel <= 0:
-            raise ValueError(f"region_voxel: expected a voxel size in (0, 0.05] m, got {self.region_voxel!r}")
-        depths = _check_tuple(self.region_depths, "region_depths", 0.0, _MAX_REGION_DEPTH,
-                              f"depths in (0, {_MAX_REGION_DEPTH}] m", open_lo=True)
-        tilts = _check_tuple(self.region_tilts, "region_tilts", -90.0, 90.0,
-                             "angles in (-90, 90) degrees", open_lo=True, open_hi=True)
-        rmargin = _check_number(self.region_margin, "region_margin", 0.0, math.inf,
-                                "a non-negative distance in metres")
-        if rmargin >= hi - lo:
-            raise ValueError(
-                f"region_margin: expected less than max_width - min_width ({hi - lo:.4f} m), got {rmargin!r}"
-            )
-        tol = _check_number(self.region_contact_tol, "region_contact_tol", 0.0, PANDA.max_opening,
-                            f"a distance in (0, {PANDA.max_opening}] m")
-        if tol <= 0:
-            raise ValueError(f"region_contact_tol: expected a distance in (0, {PANDA.max_opening}] m, "
-                             f"got {self.region_contact_tol!r}")
-        rw = _check_number(self.region_weight, "region_weight", 0.0, 1.0, "a weight in (0, 1]")
-        if rw <= 0:
-            raise ValueError(f"region_weight: expected a weight in (0, 1], got {self.region_weight!r}")
-        shadow = self.region_shadow_tol
-        if shadow is not None:
-            shadow = _check_number(shadow, "region_shadow_tol", 0.0, math.inf,
-                                   "None or a non-negative distance in metres")
-        object.__setattr__(self, "region_shadow_tol", shadow)
-        for name, v in (("friction_coef", mu), ("max_width", hi), ("min_width", lo), ("max_view_angle", ang),
-                        ("view_weight", vw), ("collision_margin", margin),
-                        ("collision_approach", approach), ("region_depths", depths), ("region_tilts", tilts),
-                        ("region_margin", rmargin), ("region_contact_tol", tol), ("region_weight", rw),
-                        ("region_voxel", voxel)):
-            object.__setattr__(self, name, v)
+        put = object.__setattr__
+        for name, lowest in (("n_points", 2), ("normal_k", 3), ("n_pairs", 1), ("n_approach", 1),
+                             ("max_grasps", 1), ("max_per_pair", 1), ("collision_min_points", 1),
+                             ("collision_max_points", 1), ("max_collision_checks", 1), ("seed", 0),
+                             ("region_samples", 1), ("region_rotations", 1), ("min_region_points", 1),
+                             ("region_max_points", 16)):
+            check_int(getattr(self, name), name, lowest)
+        tol_max = PANDA.max_opening
+        for name, lo, hi, what, open_lo in (
+            ("friction_coef", 0.0, math.inf, "a positive coefficient", True),
+            ("max_width", 0.0, MAX_OPENING + 1e-12, f"a width in (0, {MAX_OPENING}] m", True),
+            ("min_width", 0.0, math.inf, "a non-negative width in metres", False),
+            ("max_view_angle", 0.0, 180.0, "an angle in (0, 180] degrees", True),
+            ("view_weight", 0.0, 1.0, "a weight in [0, 1]", False),
+            ("collision_margin", 0.0, math.inf, _DISTANCE, False),
+            ("collision_approach", 0.0, math.inf, _DISTANCE, False),
+            ("region_voxel", 0.0, 0.05, "a voxel size in (0, 0.05] m", True),
+            ("region_margin", 0.0, math.inf, _DISTANCE, False),
+            ("region_contact_tol", 0.0, tol_max, f"a distance in (0, {tol_max}] m", True),
+            ("region_weight", 0.0, 1.0, "a weight in (0, 1]", True),
+        ):
+            put(self, name, check_number(getattr(self, name), name, lo, hi, what, open_lo=open_lo))
+        if self.region_shadow_tol is not None:
+            put(self, "region_shadow_tol", check_number(self.region_shadow_tol, "region_shadow_tol", 0.0,
+                                                        what=f"None or {_DISTANCE}"))
+        put(self, "region_depths", check_numbers(self.region_depths, "region_depths", 0.0, _MAX_REGION_DEPTH,
+                                                 f"depths in (0, {_MAX_REGION_DEPTH}] m", open_lo=True))
+        put(self, "region_tilts", check_numbers(self.region_tilts, "region_tilts", -90.0, 90.0,
+                                                "angles in (-90, 90) degrees", open_lo=True, open_hi=True))
+        check_bool(self.collision, "collision")
+        check_choice(self.mode, "mode", MODES)
+        # cross-field rules
+        if self.min_width >= self.max_width:
+            raise ValueError(f"min_width: expected min_width < max_width ({self.max_width}), "
+                             f"got {self.min_width!r}")
+        if self.region_margin >= self.max_width - self.min_width:
+            raise ValueError(f"region_margin: expected less than max_width - min_width "
+                             f"({self.max_width - self.min_width:.4f} m), got {self.region_margin!r}")
 
     @property
     def cone_cos(self) -> float:
@@ -449,9 +373,9 @@ def estimate_normals(points: object, k: int = 20, view_dir: object = None) -> np
     Raises:
         ValueError: ``points`` not a finite (N, 3) array with N >= k, a bad ``k`` or ``view_dir``.
     """
-    k = _check_int(k, "k", 3)
+    k = check_int(k, "k", 3)
     pts = check_points(points, "points", min_points=k)
-    v = None if view_dir is None else _check_direction(view_dir, "view_dir")
+    v = None if view_dir is None else check_direction(view_dir, "view_dir")
     return _pca_normals(pts, pts, k, v)
 
 
@@ -944,7 +868,7 @@ def _hand_check(
     return poses, widths, counts, ok
 
 
-def _search(
+def search_grasps(
     points: object,
     config: AntipodalBaselineConfig | None,
     scene_points: object,
@@ -952,16 +876,23 @@ def _search(
     normals: object,
     max_grasps: int | None = None,
 ) -> dict[str, Any]:
-    """The whole method (see :func:`antipodal_cloud_grasps`): the grasps and the intermediate counts."""
+    """The whole method (see :func:`antipodal_cloud_grasps`): the grasps and the intermediate counts.
+
+    Returns:
+        A dict of float64 arrays, best first: ``poses`` (M, 4, 4), ``widths`` / ``scores`` (M,),
+        ``contacts`` (M, 3), ``kinds`` (M,) int (index into :data:`KIND_NAMES`), ``contact_indices``
+        (M,) int64 into ``samples`` (S, 3), the farthest-point samples; ``timings`` (ms per stage) and
+        ``stats`` (counts).
+    """
     cfg = AntipodalBaselineConfig() if config is None else config
     if not isinstance(cfg, AntipodalBaselineConfig):
         raise ValueError(f"config: expected an AntipodalBaselineConfig, got {type(cfg).__name__}")
-    k_max = cfg.max_grasps if max_grasps is None else _check_int(max_grasps, "max_grasps", 1)
+    k_max = cfg.max_grasps if max_grasps is None else check_int(max_grasps, "max_grasps", 1)
     pts = check_points(points, "points", min_points=cfg.normal_k)
-    v_fixed = None if view_dir is None else _check_direction(view_dir, "view_dir")
+    v_fixed = None if view_dir is None else check_direction(view_dir, "view_dir")
     given_normals = None
     if normals is not None:
-        given_normals = _as_float_array(normals, "normals")
+        given_normals = _floats(normals, "normals")
         if given_normals.shape != pts.shape or not np.isfinite(given_normals).all():
             raise ValueError(
                 f"normals: expected a finite array of shape {pts.shape}, got {given_normals.shape}"
@@ -970,7 +901,7 @@ def _search(
         if (nn < 1e-12).any():
             raise ValueError("normals: contains zero vectors")
         given_normals = given_normals / nn
-    scene = pts if scene_points is None else _check_cloud(scene_points, "scene_points")
+    scene = pts if scene_points is None else check_cloud(scene_points, "scene_points")
     rng = np.random.default_rng([cfg.seed, 0xA471])
     region_rng = np.random.default_rng([cfg.seed, 0x5E61])
     use_pairs, use_region = cfg.mode in ("antipodal", "both"), cfg.mode in ("region", "both")
@@ -1147,195 +1078,8 @@ def antipodal_cloud_grasps(
     """
     if not isinstance(return_kinds, bool):
         raise ValueError(f"return_kinds: expected True or False, got {return_kinds!r}")
-    out = _search(points, config, scene_points, view_dir, normals)
+    out = search_grasps(points, config, scene_points, view_dir, normals)
     result = (out["poses"], out["widths"], out["scores"], out["contacts"])
     if return_kinds:
         result += (np.asarray(KIND_NAMES)[out["kinds"]],)
     return result
-
-
-# ------------------------------------------------------------------------------------------------ planner
-
-
-class AntipodalPlanner:
-    """Drop-in stand-in for :class:`pcfgrasp.inference.planner.GraspPlanner` that plans geometric grasps.
-
-    Antipodal pairs and GPD closing regions by default (``config.mode``; the module docstring).
-
-    The input handling mirrors :meth:`GraspPlanner.plan`: a given object cloud, or depth + K + mask /
-    segmap back-projected with the same :class:`~pcfgrasp.inference.preprocess.PreprocessConfig`
-    (``z_range``, ``depth_scale``, ``min_points``), then the same random subsampling of huge clouds and
-    adaptive radius-outlier removal. The preprocessing's ``n_points`` is not used: the baseline's own
-    ``config.n_points`` sets the farthest-point samples. The collision check uses ``scene_points`` if
-    given, else every valid depth pixel (depth input), else the object points.
-
-    Args:
-        config: the baseline's settings (defaults if ``None``).
-        score_filter: apply PCF-Grasp's score filter (:func:`pcfgrasp.inference.filters.score_filter`,
-            robot base at the robot frame's origin) when a ``T_robot_camera`` is given; it re-ranks the
-            ``max_grasps`` grasps found. Off by default: the baseline's final scores are its scores.
-        preprocess: depth back-projection and cleaning settings (the planner's defaults if ``None``).
-    """
-
-    def __init__(
-        self,
-        config: AntipodalBaselineConfig | None = None,
-        score_filter: bool = False,
-        preprocess: PreprocessConfig | None = None,
-    ) -> None:
-        config = AntipodalBaselineConfig() if config is None else config
-        if not isinstance(config, AntipodalBaselineConfig):
-            raise ValueError(f"config: expected an AntipodalBaselineConfig, got {type(config).__name__}")
-        if not isinstance(score_filter, bool):
-            raise ValueError(f"score_filter: expected True or False, got {score_filter!r}")
-        preprocess = PreprocessConfig() if preprocess is None else preprocess
-        if not isinstance(preprocess, PreprocessConfig):
-            raise ValueError(f"preprocess: expected a PreprocessConfig, got {type(preprocess).__name__}")
-        self.config = config
-        self.score_filter = score_filter
-        self.preprocess = preprocess
-
-    def __repr__(self) -> str:
-        return f"AntipodalPlanner(config={self.config!r}, score_filter={self.score_filter})"
-
-    # -- inputs
-
-    def object_points(
-        self,
-        points: object = None,
-        *,
-        depth: np.ndarray | None = None,
-        K: np.ndarray | Intrinsics | None = None,
-        mask: np.ndarray | None = None,
-        segmap: np.ndarray | None = None,
-        segment_id: int | None = None,
-    ) -> tuple[np.ndarray, np.ndarray | None]:
-        """The object's camera-frame points from either input form (see :meth:`plan`).
-
-        Returns:
-            ``(object_points (N, 3), scene_points (P, 3) or None)`` in the camera frame, metres: the given
-            cloud as it is, or the back-projected masked pixels (float32) and every valid depth pixel in
-            ``z_range`` (``None`` for point-cloud input).
-        """
-        if points is not None:
-            _as_float_array(points, "points")  # the baseline's own dtype check comes first (float64 later)
-        obj, scene = view_points(points, depth=depth, K=K, mask=mask, segmap=segmap, segment_id=segment_id,
-                                 config=self.preprocess, scene=points is None)
-        return (_as_float_array(obj, "points"), None) if points is not None else (obj, scene)
-
-    def _clean(self, obj: np.ndarray) -> np.ndarray:
-        """Validate, subsample huge clouds and remove sparse outliers, as :func:`prepare_points` does."""
-        pre = self.preprocess
-        pts = check_points(obj, "points", min_points=max(pre.min_points, self.config.normal_k))
-        keep_ratio = 1.0
-        if len(pts) > pre.max_points:
-            rng = np.random.default_rng(self.config.seed)
-            pts = pts[np.sort(rng.choice(len(pts), size=pre.max_points, replace=False))]
-            keep_ratio = pre.max_points / len(obj)
-        return pts[adaptive_outlier_mask(pts, pre, keep_ratio)]
-
-    # -- planning
-
-    def plan(
-        self,
-        points: object = None,
-        *,
-        depth: np.ndarray | None = None,
-        K: np.ndarray | Intrinsics | None = None,
-        mask: np.ndarray | None = None,
-        segmap: np.ndarray | None = None,
-        segment_id: int | None = None,
-        T_robot_camera: np.ndarray | None = None,
-        scene_points: np.ndarray | None = None,
-        max_grasps: int | None = None,
-    ) -> PlanResult:
-        """Plan geometric grasps on one object (arguments as :meth:`GraspPlanner.plan`).
-
-        Give either ``points`` or ``depth`` + ``K`` + (``mask`` or ``segmap`` [+ ``segment_id``]).
-
-        Args:
-            points: (N, 3) object points in metres, camera frame of the view they were captured from
-                (N >= 64).
-            depth: (H, W) depth image, metres times ``1 / preprocess.depth_scale``; 0 / NaN / inf invalid.
-            K: (3, 3) camera matrix (or :class:`~pcfgrasp.camera.Intrinsics`).
-            mask: (H, W) boolean mask of the target object (``None``: every valid pixel).
-            segmap: (H, W) integer segmentation labels, with ``segment_id`` the target's label (optional
-                when the segmap has a single non-zero label).
-            segment_id: the target's label in ``segmap``.
-            T_robot_camera: (4, 4) camera pose in the robot base frame (``p_r = R p_c + t``): adds the
-                robot-frame poses (and the score filter when the planner has ``score_filter=True``).
-            scene_points: (P, 3) camera-frame scene cloud for the collision check (default: every valid
-                depth pixel for depth input, the object points for point-cloud input).
-            max_grasps: overrides ``config.max_grasps`` for this call.
-
-        Returns:
-            A :class:`~pcfgrasp.inference.planner.PlanResult`, best first: camera-frame poses, contact
-            widths, openings ``min(width + 0.005, 0.08)``, scores, final scores (the scores, or the score
-            filter's), contacts (the -x finger's, see :func:`antipodal_cloud_grasps`), ``points`` (the
-            farthest-point samples the pairs were searched among), ``completion=None``, ``mean`` (of
-            ``points``), ``indices`` (into ``points``: an antipodal grasp's first contact, a region
-            grasp's sample nearest to its anchor), ``poses_robot`` with ``T_robot_camera``, timings (ms:
-            ``input``, ``fps``, ``normals``, ``pairs``, ``region``, ``collision``, ``filters``,
-            ``total``) and ``info`` (``method="antipodal_baseline"``, ``trained=False``, ``mode``,
-            ``grasp_kinds``: ``"antipodal"`` or ``"region"`` per grasp, counts).
-
-        Raises:
-            ValueError: bad or unusable input (the message names the argument).
-        """
-        cfg = self.config
-        k = cfg.max_grasps if max_grasps is None else _check_int(max_grasps, "max_grasps", 1)
-        T = None if T_robot_camera is None else check_rigid(T_robot_camera, "T_robot_camera")
-        timings: dict[str, float] = {}
-        t_start = time.perf_counter()
-        obj, scene = self.object_points(
-            points, depth=depth, K=K, mask=mask, segmap=segmap, segment_id=segment_id
-        )
-        if scene_points is not None:
-            scene = _check_cloud(scene_points, "scene_points")
-        clean = self._clean(obj)
-        t_in = time.perf_counter()
-        timings["input"] = (t_in - t_start) * 1e3
-        out = _search(clean, cfg, clean if scene is None else scene, None, None, max_grasps=k)
-        timings.update(out["timings"])
-        t_f = time.perf_counter()
-        poses, scores = out["poses"], out["scores"]
-        final = scores.copy()
-        order = np.arange(len(scores))
-        if self.score_filter and T is not None and len(poses):
-            final = score_filter(poses, scores, T)
-            order = np.argsort(-final, kind="stable")
-        poses, final = poses[order], final[order]
-        widths = out["widths"][order]
-        kinds = tuple(KIND_NAMES[k] for k in out["kinds"][order])
-        samples = out["samples"]
-        timings["filters"] = (time.perf_counter() - t_f) * 1e3
-        timings["total"] = (time.perf_counter() - t_start) * 1e3
-        return PlanResult(
-            poses=poses,
-            widths=widths,
-            openings=np.asarray(opening_from_width(widths), dtype=np.float64),
-            scores=scores[order],
-            final_scores=final,
-            contacts=out["contacts"][order],
-            points=samples,
-            completion=None,
-            mean=samples.mean(axis=0),
-            indices=out["contact_indices"][order],
-            poses_robot=None if T is None else T @ poses,
-            T_robot_camera=T,
-            joints=None,
-            timings=timings,
-            info={
-                "method": "antipodal_baseline",
-                "trained": False,
-                "weights": None,
-                "network": "antipodal_baseline",
-                "n_input_points": len(obj),
-                "n_clean_points": len(clean),
-                **out["stats"],
-                "grasp_kinds": kinds,
-                "n_unreachable": 0,
-                "score_filter": bool(self.score_filter and T is not None),
-                "config": dataclasses.asdict(cfg),
-            },
-        )

@@ -1,0 +1,228 @@
+"""Writers of planner results (JSON, NPZ, GraspNet-API array), depth images and point clouds.
+
+Results (:func:`write_results`): a JSON file, an NPZ file and a GraspNet-API ``GraspGroup`` array
+(:func:`pcfgrasp.inference.graspnet.poses_to_graspnet`); :func:`pcfgrasp.inference.readers.read_results`
+reads them back. Frames: ``camera`` is the OpenCV camera frame of the input (x right, y down, z forward),
+``robot`` the robot base frame; gripper frame ACRONYM (origin at the hand base, +z approach, +x closing).
+Units: metres.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pcfgrasp.geometry.grasp import GRIPPER_DEPTH, opening_from_width
+from pcfgrasp.geometry.transforms import matrix_to_quaternion
+from pcfgrasp.inference.graspnet import GRASPNET_DEPTH, poses_to_graspnet
+
+__all__ = ["write_depth_png", "write_pcd", "write_point_cloud", "write_results"]
+
+PathLike = str | Path
+
+
+def _points_array(points: object, name: str) -> np.ndarray:
+    arr = np.asarray(points)
+    if arr.dtype.kind not in "fiu" or arr.ndim != 2 or arr.shape[1] != 3:
+        raise ValueError(f"{name}: expected a numeric (N, 3) array, got shape {arr.shape} dtype {arr.dtype}")
+    return arr.astype(np.float64)
+
+
+def write_depth_png(path: PathLike, depth_m: np.ndarray) -> Path:
+    """Write a depth image in metres as a 16-bit PNG in millimetres (0 = invalid; NaN/inf -> 0).
+
+    Args:
+        path: output file.
+        depth_m: (H, W) depth in metres, at most 65.535 m.
+
+    Returns:
+        The path written.
+    """
+    from PIL import Image
+
+    d = np.asarray(depth_m, dtype=np.float64)
+    if d.ndim != 2:
+        raise ValueError(f"depth_m: expected an (H, W) image, got shape {d.shape}")
+    mm = np.where(np.isfinite(d) & (d > 0), np.round(d * 1000.0), 0.0)
+    if mm.max(initial=0) > 65535:
+        raise ValueError("depth_m: depth above 65.535 m does not fit a 16-bit PNG in millimetres")
+    p = Path(path)
+    Image.fromarray(mm.astype(np.uint16)).save(p)
+    return p
+
+
+def write_pcd(path: PathLike, points: np.ndarray, binary: bool = True) -> Path:
+    """Write (N, 3) points as a PCD v0.7 file (float32 x y z, ``DATA binary`` or ``ascii``)."""
+    pts = _points_array(points, "points")
+    n = len(pts)
+    header = (
+        "# .PCD v0.7 - Point Cloud Data file format\nVERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\n"
+        f"COUNT 1 1 1\nWIDTH {n}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {n}\n"
+        f"DATA {'binary' if binary else 'ascii'}\n"
+    )
+    p = Path(path)
+    with open(p, "wb") as f:
+        f.write(header.encode("ascii"))
+        if binary:
+            f.write(pts.astype("<f4").tobytes())
+        else:
+            np.savetxt(f, pts.astype(np.float32), fmt="%.9g")
+    return p
+
+
+def write_point_cloud(path: PathLike, points: np.ndarray, binary: bool = True) -> Path:
+    """Write (N, 3) points as ``.ply`` (trimesh), ``.pcd``, ``.xyz`` / ``.txt`` or ``.npy`` by suffix."""
+    pts = _points_array(points, "points")
+    p = Path(path)
+    ext = p.suffix.lower()
+    if ext == ".pcd":
+        return write_pcd(p, pts, binary)
+    if ext == ".ply":
+        import trimesh
+
+        trimesh.PointCloud(pts).export(p, encoding="binary" if binary else "ascii")
+    elif ext in (".xyz", ".txt"):
+        np.savetxt(p, pts, fmt="%.9g")
+    elif ext == ".npy":
+        np.save(p, pts)
+    else:
+        raise ValueError(f"path: unknown point cloud format {ext!r} (expected .ply, .pcd, .xyz, .txt, .npy)")
+    return p
+
+
+# ------------------------------------------------------------------------------------------------ output
+
+
+def _pose_entry(T: np.ndarray) -> dict[str, Any]:
+    return {
+        "pose": T.tolist(),
+        "position": T[:3, 3].tolist(),
+        "quaternion_xyzw": np.asarray(matrix_to_quaternion(T[:3, :3])).tolist(),
+    }
+
+
+def write_results(
+    out_dir: PathLike,
+    poses: np.ndarray,
+    scores: np.ndarray,
+    widths: np.ndarray,
+    *,
+    final_scores: np.ndarray | None = None,
+    contacts: np.ndarray | None = None,
+    T_robot_camera: np.ndarray | None = None,
+    object_id: int = -1,
+    name: str = "grasps",
+    formats: Sequence[str] = ("json", "npz", "graspnet"),
+    metadata: Mapping[str, Any] | None = None,
+    graspnet_depth: float = GRASPNET_DEPTH,
+) -> dict[str, Path]:
+    """Write planned grasps as JSON, NPZ and/or a GraspNet-API array.
+
+    Args:
+        out_dir: output folder (created if missing).
+        poses: (M, 4, 4) gripper poses in the camera frame (un-centred), metres, rank order.
+        scores: (M,) network scores.
+        widths: (M,) predicted contact widths in metres; the commanded opening is
+            ``min(width + 0.005, 0.08)``.
+        final_scores: (M,) scores after the score filter (default: ``scores``).
+        contacts: (M, 3) contact points in the camera frame.
+        T_robot_camera: (4, 4) camera pose in the robot base frame; adds robot-frame poses.
+        object_id: the target's id for the GraspNet array.
+        name: file name stem: ``<name>.json``, ``<name>.npz``, ``<name>_graspnet.npy``.
+        formats: any of ``"json"``, ``"npz"``, ``"graspnet"``.
+        metadata: extra JSON-serialisable information stored in the JSON and NPZ files.
+        graspnet_depth: the GraspNet depth of :func:`poses_to_graspnet`.
+
+    Returns:
+        ``{format: path}`` of the files written.
+    """
+    poses = np.asarray(poses, dtype=np.float64)
+    if poses.ndim != 3 or poses.shape[1:] != (4, 4):
+        raise ValueError(f"poses: expected shape (M, 4, 4), got {poses.shape}")
+    m = len(poses)
+
+    def vec(x: object, nm: str, shape: tuple[int, ...]) -> np.ndarray:
+        arr = np.asarray(x, dtype=np.float64)
+        if arr.shape != shape:
+            raise ValueError(f"{nm}: expected shape {shape}, got {arr.shape}")
+        if not np.isfinite(arr).all():
+            raise ValueError(f"{nm}: contains NaN or inf")
+        return arr
+
+    if not np.isfinite(poses).all():
+        raise ValueError("poses: contains NaN or inf")
+    s = vec(scores, "scores", (m,))
+    w = vec(widths, "widths", (m,))
+    fs = s if final_scores is None else vec(final_scores, "final_scores", (m,))
+    c = None if contacts is None else vec(contacts, "contacts", (m, 3))
+    T = None if T_robot_camera is None else vec(T_robot_camera, "T_robot_camera", (4, 4))
+    unknown = set(formats) - {"json", "npz", "graspnet"}
+    if unknown:
+        raise ValueError(f"formats: unknown {sorted(unknown)} (expected json, npz, graspnet)")
+    openings = np.asarray(opening_from_width(w), dtype=np.float64)
+    poses_robot = None if T is None else T @ poses
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    written: dict[str, Path] = {}
+    meta = dict(metadata or {})
+
+    if "json" in formats:
+        grasps = []
+        for i in range(m):
+            g: dict[str, Any] = {
+                "rank": i,
+                "score": float(s[i]),
+                "final_score": float(fs[i]),
+                "width": float(w[i]),
+                "opening": float(openings[i]),
+                "camera": _pose_entry(poses[i]),
+            }
+            if c is not None:
+                g["contact"] = c[i].tolist()
+            if poses_robot is not None:
+                g["robot"] = _pose_entry(poses_robot[i])
+            grasps.append(g)
+        doc = {
+            "format": "pcfgrasp-grasps",
+            "version": 1,
+            "units": "metres",
+            "frames": {
+                "camera": "OpenCV camera frame of the input (x right, y down, z forward)",
+                "robot": "robot base frame (only with T_robot_camera)",
+                "gripper": "ACRONYM Panda: origin at the hand base, +z approach, +x closing; "
+                f"finger pads at z = {GRIPPER_DEPTH}",
+            },
+            "quaternion_order": "xyzw",
+            "T_robot_camera": None if T is None else T.tolist(),
+            "metadata": meta,
+            "grasps": grasps,
+        }
+        path = out / f"{name}.json"
+        path.write_text(json.dumps(doc, indent=1, allow_nan=False))
+        written["json"] = path
+    if "npz" in formats:
+        arrays: dict[str, np.ndarray] = {
+            "poses_camera": poses,
+            "scores": s,
+            "final_scores": fs,
+            "widths": w,
+            "openings": openings,
+            "metadata_json": np.array(json.dumps(meta)),
+        }
+        if c is not None:
+            arrays["contacts"] = c
+        if T is not None:
+            arrays["T_robot_camera"] = T
+            arrays["poses_robot"] = poses_robot  # type: ignore[assignment]
+        path = out / f"{name}.npz"
+        np.savez(path, **arrays)
+        written["npz"] = path
+    if "graspnet" in formats:
+        path = out / f"{name}_graspnet.npy"
+        np.save(path, poses_to_graspnet(poses, openings, fs, depth=graspnet_depth, object_ids=object_id))
+        written["graspnet"] = path
+    return written

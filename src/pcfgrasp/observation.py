@@ -1,0 +1,198 @@
+"""The planners' one input record: what a camera saw of the target object, and where the camera was.
+
+An :class:`Observation` is either the target object's points or a depth image with its camera matrix and
+the target's pixels (a boolean mask, or a segmentation map and the target's label), with the optional
+camera pose in the robot base frame and an optional collision scene. The planners
+(:class:`pcfgrasp.inference.planner.GraspPlanner`, :class:`pcfgrasp.inference.baseline.AntipodalPlanner`),
+the file reader :func:`pcfgrasp.inference.readers.load_input`, the demo and the simulated robot cell all
+produce or consume it.
+
+Frames and units: points and depth are in the OpenCV camera frame of the view (x right, y down, z
+forward), metres (depth values are metres times ``1 / depth_scale``); ``T_robot_camera`` maps camera to
+robot base coordinates, ``p_r = R p_c + t``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pcfgrasp.camera import Intrinsics, check_K, depth_to_points
+from pcfgrasp.validation import check_cloud, check_number, check_rigid
+
+__all__ = ["Observation"]
+
+
+@dataclass(frozen=True, eq=False)
+class Observation:
+    """One view of a target object (validated on construction; see the module docstring).
+
+    Give either ``points`` or ``depth`` + ``K`` (+ ``mask``, or ``segmap`` [+ ``segment_id``]).
+
+    Attributes:
+        points: (N, 3) numeric object points in metres, camera frame, or ``None`` for depth input.
+        depth: (H, W) numeric depth image, metres times ``1 / depth_scale``; 0 / NaN / inf are invalid.
+        K: (3, 3) camera matrix (an :class:`~pcfgrasp.camera.Intrinsics` is converted), with ``depth``.
+        mask: (H, W) boolean (or 0/1) mask of the target's pixels; ``None`` with no ``segmap``: every
+            valid pixel is the object.
+        segmap: (H, W) integer segmentation labels (instead of ``mask``); the target is ``segment_id``,
+            which may be left out when the map has a single non-zero label.
+        segment_id: the target's label in ``segmap``.
+        depth_scale: factor from depth units to metres (1.0: ``depth`` is in metres; 0.001 for
+            millimetres).
+        T_robot_camera: (4, 4) camera pose in the robot base frame (float64), or ``None``.
+        scene_points: (P, 3) float64 camera-frame scene cloud for collision checks, or ``None`` (the
+            planners then use every valid depth pixel, or the object points for point input).
+        rgb: (H, W, 3) uint8 colour image, carried along, not used by the planners.
+        source: where it came from (a file path, ``"cell"``, ``"demo"``), for reports.
+        n_source_points: for point input read from a file, the number of finite points the file held
+            before a reader subsampled it (``None`` otherwise).
+        meta: free-form facts of the producer (e.g. visible pixels per object in the robot cell).
+    """
+
+    points: np.ndarray | None = None
+    depth: np.ndarray | None = None
+    K: np.ndarray | None = None
+    mask: np.ndarray | None = None
+    segmap: np.ndarray | None = None
+    segment_id: int | None = None
+    depth_scale: float = 1.0
+    T_robot_camera: np.ndarray | None = None
+    scene_points: np.ndarray | None = None
+    rgb: np.ndarray | None = None
+    source: str | Path | None = None
+    n_source_points: int | None = None
+    meta: dict[str, Any] = field(default_factory=dict)
+    _cache: dict[Any, Any] = field(default_factory=dict, repr=False)
+
+    def __post_init__(self) -> None:
+        put = object.__setattr__
+        if self.points is not None:
+            if any(v is not None for v in (self.depth, self.K, self.mask, self.segmap, self.segment_id)):
+                raise ValueError("points: give either points or depth + K + mask/segmap, not both")
+            pts = self.points
+            if hasattr(pts, "detach") and hasattr(pts, "cpu"):
+                pts = pts.detach().cpu().numpy()
+            arr = np.asarray(pts)
+            if arr.dtype.kind not in "fiu":
+                raise ValueError(f"points: expected a numeric (N, 3) array, got dtype {arr.dtype}")
+            if arr.ndim != 2 or arr.shape[1] != 3:
+                raise ValueError(f"points: expected shape (N, 3), got {arr.shape}")
+            put(self, "points", arr)
+        else:
+            self._check_image()
+        put(self, "depth_scale", check_number(self.depth_scale, "depth_scale", 0.0, what="a positive number",
+                                              open_lo=True))
+        if self.T_robot_camera is not None:
+            put(self, "T_robot_camera", check_rigid(self.T_robot_camera, "T_robot_camera"))
+        if self.scene_points is not None:
+            scene = np.asarray(self.scene_points)
+            if scene.dtype.kind not in "fiu" or scene.ndim != 2 or scene.shape[1] != 3:
+                raise ValueError(f"scene_points: expected a numeric (P, 3) array, got shape {scene.shape}")
+            put(self, "scene_points", check_cloud(scene, "scene_points"))
+
+    def _check_image(self) -> None:
+        put = object.__setattr__
+        if self.depth is None:
+            raise ValueError("points: give an object point cloud (N, 3) or depth (H, W) with K and a mask")
+        if self.K is None:
+            raise ValueError("K: the camera matrix (3, 3) is required with depth")
+        put(self, "K", self.K.K if isinstance(self.K, Intrinsics) else check_K(self.K, "K"))
+        d = np.asarray(self.depth)
+        if d.ndim != 2 or d.dtype.kind not in "fiub":
+            raise ValueError(f"depth: expected an (H, W) numeric image, got shape {d.shape} dtype {d.dtype}")
+        put(self, "depth", d)
+        if self.mask is not None and self.segmap is not None:
+            raise ValueError("mask: give either mask or segmap + segment_id, not both")
+        if self.segmap is not None:
+            seg = np.asarray(self.segmap)
+            if seg.shape != d.shape:
+                raise ValueError(f"segmap: shape {seg.shape} differs from the depth image shape {d.shape}")
+            put(self, "segmap", seg)
+            sid = self.segment_id
+            if sid is not None and (isinstance(sid, bool) or int(sid) != sid):
+                raise ValueError(f"segment_id: expected an integer label, got {sid!r}")
+        elif self.segment_id is not None:
+            raise ValueError("segment_id: needs a segmap")
+        elif self.mask is not None:
+            m = np.asarray(self.mask)
+            if m.shape != d.shape:
+                raise ValueError(f"mask: shape {m.shape} differs from the depth image shape {d.shape}")
+            if m.dtype.kind not in "biu":
+                raise ValueError(f"mask: expected a boolean or 0/1 mask, got dtype {m.dtype}")
+            put(self, "mask", m.astype(bool))
+
+    # -- views of the record
+
+    @property
+    def kind(self) -> str:
+        """``"points"`` or ``"depth"``."""
+        return "points" if self.points is not None else "depth"
+
+    def replace(self, **changes: Any) -> Observation:
+        """A copy with some fields changed (validated again), e.g. ``obs.replace(segment_id=3)``."""
+        return dataclasses.replace(self, _cache={}, **changes)
+
+    def target_mask(self) -> np.ndarray | None:
+        """(H, W) bool mask of the target's pixels (``None``: every valid pixel; ``None`` for points).
+
+        Raises:
+            ValueError: a segmap with several labels and no ``segment_id``, or a label not in the map.
+        """
+        if self.points is not None:
+            return None
+        if self.segmap is None:
+            return self.mask
+        seg, sid = self.segmap, self.segment_id
+        if sid is None:
+            labels = np.unique(seg[seg != 0])
+            if len(labels) != 1:
+                raise ValueError(f"segment_id: the segmap has labels {labels.tolist()}; pass the target's id")
+            sid = int(labels[0])
+        m = seg == sid
+        if not m.any():
+            raise ValueError(f"segment_id: label {sid} does not occur in the segmap")
+        return m
+
+    def object_points(self, z_range: tuple[float, float] | None = None, min_points: int = 1) -> np.ndarray:
+        """(N, 3) object points in the camera frame, metres.
+
+        Point input comes back as it is (numeric, not yet checked for NaN); depth input is the
+        back-projection of the target's valid pixels (float32, :func:`pcfgrasp.camera.depth_to_points`)
+        with depths in ``z_range`` metres. Computed once per ``(z_range, min_points)``.
+
+        Raises:
+            ValueError: fewer than ``min_points`` valid object pixels (depth input), an empty mask, ...
+        """
+        if self.points is not None:
+            return self.points
+        key = ("object", None if z_range is None else tuple(z_range), int(min_points))
+        if key not in self._cache:
+            assert self.depth is not None and self.K is not None
+            pts = depth_to_points(self.depth, self.K, mask=self.target_mask(), z_range=z_range,
+                                  depth_scale=self.depth_scale)
+            if len(pts) < min_points:
+                raise ValueError(
+                    f"depth: only {len(pts)} valid object points (need {min_points}); check the mask, the "
+                    f"depth units (depth_scale={self.depth_scale}) and z_range={z_range}"
+                )
+            self._cache[key] = pts
+        return self._cache[key]
+
+    def scene_cloud(self, z_range: tuple[float, float] | None = None) -> np.ndarray | None:
+        """(P, 3) camera-frame collision scene: ``scene_points`` if given, else every valid depth pixel in
+        ``z_range`` (float32), else ``None`` (point input without a scene)."""
+        if self.scene_points is not None:
+            return self.scene_points
+        if self.points is not None:
+            return None
+        key = ("scene", None if z_range is None else tuple(z_range))
+        if key not in self._cache:
+            assert self.depth is not None and self.K is not None
+            self._cache[key] = depth_to_points(self.depth, self.K, None, z_range=z_range,
+                                               depth_scale=self.depth_scale)
+        return self._cache[key]

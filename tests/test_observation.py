@@ -1,0 +1,93 @@
+"""The planners' input record: validation, target choice, one back-projection, the Planner protocol."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pcfgrasp.camera import REALSENSE_D435, depth_to_points
+from pcfgrasp.inference.baseline import AntipodalPlanner
+from pcfgrasp.inference.planner import GraspPlanner
+from pcfgrasp.inference.result import Planner
+from pcfgrasp.observation import Observation
+
+K = REALSENSE_D435.K
+
+
+def _depth() -> tuple[np.ndarray, np.ndarray]:
+    """A 480 x 640 plane at 0.8 m with a 0.6 m square (label 5) and a 0.7 m square (label 9)."""
+    depth = np.full((480, 640), 0.8, np.float32)
+    seg = np.zeros((480, 640), np.int32)
+    depth[100:200, 100:200], seg[100:200, 100:200] = 0.6, 5
+    depth[300:350, 400:450], seg[300:350, 400:450] = 0.7, 9
+    return depth, seg
+
+
+def test_points_or_depth_and_their_errors_name_the_argument() -> None:
+    depth, seg = _depth()
+    pts = np.random.default_rng(0).random((100, 3))
+    assert Observation(points=pts).kind == "points"
+    assert Observation(depth=depth, K=K).kind == "depth"
+    cases = [
+        (dict(), "^points:"),
+        (dict(points=pts, depth=depth), "^points:"),
+        (dict(points=pts[:, :2]), "^points:"),
+        (dict(points=np.array([["a", "b", "c"]])), "^points:"),
+        (dict(depth=depth), "^K:"),
+        (dict(depth=depth, K=np.eye(2)), "^K:"),
+        (dict(depth=depth[None], K=K), "^depth:"),
+        (dict(depth=depth, K=K, mask=np.ones((10, 10), bool)), "^mask:"),
+        (dict(depth=depth, K=K, mask=np.ones_like(depth, bool), segmap=seg), "^mask:"),
+        (dict(depth=depth, K=K, segmap=seg[:10]), "^segmap:"),
+        (dict(depth=depth, K=K, segment_id=5), "^segment_id:"),
+        (dict(depth=depth, K=K, segmap=seg, segment_id=1.5), "^segment_id:"),
+        (dict(depth=depth, K=K, depth_scale=0), "^depth_scale:"),
+        (dict(points=pts, T_robot_camera=np.ones((4, 4))), "^T_robot_camera:"),
+        (dict(points=pts, scene_points=np.zeros((5, 2))), "^scene_points:"),
+        (dict(points=pts, scene_points=np.full((5, 3), np.nan)), "^scene_points:"),
+    ]
+    for kwargs, pattern in cases:
+        with pytest.raises(ValueError, match=pattern):
+            Observation(**kwargs)
+
+
+def test_target_selection_by_mask_or_segmap() -> None:
+    depth, seg = _depth()
+    by_mask = Observation(depth=depth, K=K, mask=seg == 5).object_points()
+    by_seg = Observation(depth=depth, K=K, segmap=seg, segment_id=5).object_points()
+    assert np.array_equal(by_mask, by_seg) and len(by_mask) == 100 * 100
+    assert np.allclose(by_mask[:, 2], 0.6)
+    assert np.array_equal(by_mask, depth_to_points(depth, K, seg == 5))  # the reference back-projection
+    with pytest.raises(ValueError, match=r"^segment_id: the segmap has labels"):
+        Observation(depth=depth, K=K, segmap=seg).object_points()  # two labels: which one?
+    only = np.where(seg == 9, 9, 0)
+    assert len(Observation(depth=depth, K=K, segmap=only).object_points()) == 50 * 50
+    with pytest.raises(ValueError, match=r"^segment_id: label 7 does not occur"):
+        Observation(depth=depth, K=K, segmap=seg, segment_id=7).object_points()
+    whole = Observation(depth=depth, K=K)
+    assert whole.target_mask() is None and len(whole.object_points()) == 480 * 640
+    assert Observation(points=np.zeros((3, 3))).target_mask() is None
+
+
+def test_units_ranges_and_the_cache() -> None:
+    depth, seg = _depth()
+    mm_depth = (depth * 1000).astype(np.uint16)
+    mm = Observation(depth=mm_depth, K=K, segmap=seg, segment_id=9, depth_scale=0.001)
+    assert np.allclose(mm.object_points()[:, 2], 0.7, atol=1e-6)
+    with pytest.raises(ValueError, match=r"^depth:"):
+        mm.object_points(z_range=(0.75, 2.0), min_points=1)  # the target lies at 0.7 m
+    with pytest.raises(ValueError, match=r"^depth: only 2500 valid object points \(need 3000\)"):
+        mm.object_points(min_points=3000)
+    first = mm.object_points()
+    assert mm.object_points() is first  # computed once per (z_range, min_points)
+    scene = mm.scene_cloud()
+    assert len(scene) == 480 * 640 and mm.scene_cloud() is scene
+    assert mm.replace(segment_id=5).object_points() is not first  # a copy starts a new cache
+    given = np.zeros((4, 3))
+    assert Observation(points=np.ones((8, 3)), scene_points=given).scene_cloud().shape == (4, 3)
+    assert Observation(points=np.ones((8, 3))).scene_cloud() is None
+
+
+def test_every_planner_implements_the_protocol() -> None:
+    assert isinstance(GraspPlanner.random_init(), Planner)
+    assert isinstance(AntipodalPlanner(), Planner)
