@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 from dataclasses import replace
@@ -23,6 +24,7 @@ TINY = GenerateConfig(
     n_candidates=30,
     n_verify=12,
     min_success=1,
+    labeller="physics",
 )
 
 
@@ -96,6 +98,10 @@ def test_label_density_config_and_old_manifests() -> None:
     old = GenerateConfig().to_dict()
     del old["label_density"]
     assert GenerateConfig.from_dict(old).label_density is None
+    # ... and shake-tested free-floating candidates (data v1)
+    del old["labeller"]
+    assert GenerateConfig.from_dict(old).labeller == "physics"
+    assert GenerateConfig().labeller == "pad_rays"
     assert GenerateConfig.from_dict(GenerateConfig().to_dict()) == GenerateConfig()
 
 
@@ -175,3 +181,33 @@ def test_views_without_labels_for_completion_training(tmp_path) -> None:
     v = shard.view(0)
     assert v["contact_points"].shape == (0, 2, 3) and v["completion"].shape == (2048, 3)
     assert not (tmp_path / "c" / "grasps").exists()
+
+
+@pytest.mark.slow
+def test_v2_labels_every_resting_pose_in_context(tmp_path) -> None:
+    from pcfgrasp.data.acronym import read_acronym
+    from pcfgrasp.data.quality import PadRayConfig
+    from pcfgrasp.data.table import hand_above_table
+
+    cfg = dataclasses.replace(TINY, labeller="pad_rays", max_poses=3, n_candidates=40, n_views=6)
+    root = tmp_path / "v2"
+    m = generate(root, cfg, workers=1, limit=1, show_progress=False)
+    assert m["counts"]["ok"] == 1, m["skipped"]
+    (h5,) = sorted((root / "grasps").glob("*.h5"))
+    g = read_acronym(h5, load_mesh=False)
+    poses = g.extra["object/resting_poses"].reshape(-1, 4, 4)
+    probs = g.extra["object/resting_probabilities"]
+    pose_index, quality = g.qualities["pcfgrasp/pose_index"], g.qualities["pcfgrasp/quality"]
+    assert 1 <= len(poses) <= 3 and np.all(np.diff(probs) <= 0)
+    assert set(np.unique(pose_index)) <= set(range(len(poses)))
+    assert np.array_equal(g.success, quality >= PadRayConfig().threshold)  # every candidate is labelled
+    for p, T_pose in enumerate(poses):  # every grasp is possible on the table in its pose
+        sel = pose_index == p
+        assert np.all(hand_above_table(T_pose[None] @ g.transforms[sel], 0.1))
+    shard = ShardReader(next((root / "train").glob("*.h5")))
+    assert len(shard.names) == len(poses)  # one contact set per resting pose
+    obj = np.asarray(shard.views["object"])
+    assert len(obj) >= 1 and set(np.unique(obj)) <= set(range(len(poses)))
+    for o in np.unique(obj):  # each view shows the object in the pose whose contacts it uses
+        c = shard.object_contacts(int(o))
+        assert len(c.width) == int((g.success & g.contact_valid & (pose_index == o)).sum())

@@ -32,8 +32,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     g.add_argument("--views", type=int, default=d.n_views, help="views per object")
     g.add_argument("--noise", choices=NOISE_MODELS, default=d.noise)
     g.add_argument("--labeller", choices=LABELLERS, default=d.labeller,
-                   help="physics (data v1, default: shake-tested free-floating candidates) or pad_rays "
-                        "(data v2: every candidate of every resting pose, pad-ray quality)")
+                   help="pad_rays (data v2, default: every candidate of every resting pose, pad-ray "
+                        "quality) or physics (data v1: shake-tested free-floating candidates)")
     g.add_argument("--candidates", type=int, default=d.n_candidates,
                    help="grasp candidates per resting pose (physics: per object)")
     g.add_argument("--max-poses", type=int, default=d.max_poses, help="pad_rays: resting poses per object")
@@ -109,10 +109,11 @@ def _generate(args: argparse.Namespace) -> int:
 
 
 def _inspect(args: argparse.Namespace) -> int:
-    from pcfgrasp.data.inspect import plot_samples, summarize
+    from pcfgrasp.data.inspect import plot_pose_labels, plot_samples, summarize
 
     stats = summarize(args.root)
     png = plot_samples(args.root, args.png or Path(args.root) / "inspect.png", n=args.samples)
+    poses_png = plot_pose_labels(args.root, Path(png).with_name(Path(png).stem + "_poses.png"))
     if args.json:
         print(json.dumps(stats, indent=1))
     else:
@@ -127,7 +128,16 @@ def _inspect(args: argparse.Namespace) -> int:
         print(
             "share of positive partial points (5 mm):", round(stats["positive_share_first_view"]["mean"], 3)
         )
+        pv = stats["positive_points_per_view"]
+        print(f"positive points per view (5 mm, {pv['views']} views): mean {pv['mean']:.0f}, "
+              f"5/50/95% {pv['quantiles']}, share below 50: {pv['share_below_50']:.3f}")
+        print("  per category:", ", ".join(f"{k} {v:.0f}" for k, v in pv["per_category"].items()))
+        if "positives_per_pose" in stats:
+            pp = stats["positives_per_pose"]
+            print(f"successful grasps per resting pose ({pp['poses']} poses): mean {pp['mean']:.0f}, "
+                  f"min {pp['min']}")
+            print("  per category:", ", ".join(f"{k} {v:.0f}" for k, v in pp["per_category"].items()))
         if stats.get("skipped"):
             print(f"skipped objects: {len(stats['skipped'])}")
-    print(f"picture: {png}")
+    print(f"picture: {png}" + (f", labels per resting pose: {poses_png}" if poses_png else ""))
     return 0

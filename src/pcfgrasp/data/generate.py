@@ -73,10 +73,10 @@ class GenerateConfig:
             density (realistic masses: a laptop of 900-1400 kg/m^3 weighs 1.5-2 kg; what it changes:
             ``docs/measurements.md``, section "Data generation"). The shipped ``grasp_v1`` data set was made
             with ``None`` (all 12 laptops skipped). The simulated robot experiments use realistic masses.
-        labeller: ``"physics"`` (data v1, default: ``n_verify`` free-floating candidates shake-tested in
-            PyBullet; :mod:`pcfgrasp.data.labels`) or ``"pad_rays"`` (data v2: every candidate of every
-            resting pose, free of the object and the table, scored by the pad-ray quality;
-            :mod:`pcfgrasp.data.context`). Manifests written before this field existed are v1.
+        labeller: ``"pad_rays"`` (data v2, default: every candidate of every resting pose, free of the
+            object and the table, scored by the pad-ray quality; :mod:`pcfgrasp.data.context`) or
+            ``"physics"`` (data v1: ``n_verify`` free-floating candidates shake-tested in PyBullet;
+            :mod:`pcfgrasp.data.labels`). Manifests written before this field existed are v1.
         pose_coverage: v2: the resting poses labelled hold at least this much of the stable-pose
             probability ...
         max_poses: ... with at most this many poses per object; each view shows the object in one of
@@ -99,7 +99,7 @@ class GenerateConfig:
     min_success: int = 10
     max_verify: int = 512
     label_density: float | None = 150.0
-    labeller: str = "physics"
+    labeller: str = "pad_rays"
     pose_coverage: float = 0.95
     max_poses: int = 8
     extra_sources: tuple[str, ...] = ()

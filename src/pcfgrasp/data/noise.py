@@ -72,7 +72,10 @@ class SensorNoise:
        probability ``edge_dropout``; any valid pixel drops with probability ``random_dropout``.
 
     Attributes:
-        gamma_shape: shape k of the per-image multiplicative Gamma noise (default 1000: about 3 mm at 1 m).
+        gamma_shape: shape k of the per-image multiplicative Gamma noise (default 1e5: a scale error of
+            standard deviation 0.32 %, about 3 mm at 1 m). Until 2026-12-16 the default was 1000, i.e.
+            3.2 % (3 cm at 1 m, not the 3 mm its description said): the simulated cell's whole scene was
+            off by centimetres per image (``docs/sim/oracle.md``).
         field_sigma: standard deviation of the correlated additive field, metres (default 0.002).
         field_scale: correlation length in pixels; the field is drawn on a ceil(H / s) x ceil(W / s) grid
             (default 8).
@@ -83,7 +86,7 @@ class SensorNoise:
         random_dropout: probability that any valid pixel is dropped (default 0.002).
     """
 
-    gamma_shape: float = 1000.0
+    gamma_shape: float = 100_000.0
     field_sigma: float = 0.002
     field_scale: float = 8.0
     pixel_sigma: float = 0.001

@@ -17,13 +17,19 @@ across the pad's width). The first hit of each ray is where that point of the pa
   closing axis and a patch normal: this is the lowest coefficient of a friction sweep (GraspNet-1Billion's
   label) in closed form. A slope the patch cannot fix (a single point, or across a line contact) counts
   as 0.
-- **Quality** ``q = (1 - w / max_opening) - friction_weight * min(mu, max_friction)``, minus 1 when the
-  contacts need more friction than ``friction`` (the object's coefficient: such a grasp slips whatever its
-  width, so it ranks below every feasible one); higher is better, and a grasp whose pads do not both touch
-  gets ``q = -1``. A grasp is labelled a success when ``q >= threshold``.
+- **Contact area** ``a``: the smaller of the two pads' shares of rays that touch within ``area_tol`` of
+  the pad's first contact: about 1 when both pads lie flat on parallel faces, small for the edge, point
+  and line contacts on curved, thin or slanted parts.
+- **Quality** ``q = (1 - (1 - a) w / max_opening) - friction_weight * min(mu, max_friction)``, minus 1
+  when the contacts need more friction than ``friction`` (the object's coefficient: such a grasp slips
+  whatever its width, so it ranks below every feasible one) and minus 1 when the object leaves less than
+  ``clearance`` beside each open finger (``w > max_opening - 2 clearance``: a real approach pushes it);
+  higher is better, and a grasp whose pads do not both touch gets ``q = -1``. A grasp is labelled a
+  success when ``q >= threshold``.
 
 Why width first: narrow grasps (rims, handles, legs, edges) are held in every simulator, wide ones across a
-body are often squeezed out; the measurements are in ``docs/labeller_agreement.md``.
+curved body are often squeezed out; pads flat on parallel faces hold at any width that leaves room for
+the approach, so the contact area discounts the width. The measurements are in ``docs/labeller_agreement.md``.
 """
 
 from __future__ import annotations
@@ -50,10 +56,12 @@ class PadRayConfig:
         half_width: |y| of the outer ray columns (the finger is 21 mm wide).
         z_margin_joint: distance of the first row from the finger joint.
         z_margin_tip: distance of the last row from the finger tip.
+        area_tol: a pad ray touches when its hit lies within this depth of the pad's first contact.
         contact_reach: a pad's first contact and its 3 x 3 grid neighbours that hit within this depth of
             it form its contact patch.
         friction: the friction coefficient available between pads and object (ACRONYM's convention: 1.0);
             grasps that need more fail.
+        clearance: grasps whose closing width leaves less than this beside each open finger fail.
         friction_weight: weight of the required friction in the quality.
         max_friction: required friction is capped at this coefficient in the quality's friction term.
         threshold: a grasp is a success when its quality is at least this.
@@ -66,8 +74,10 @@ class PadRayConfig:
     z_margin_joint: float = 0.004
     z_margin_tip: float = 0.002
     # -- the contact patch and the score
+    area_tol: float = 0.002
     contact_reach: float = 0.01
     friction: float = 1.0
+    clearance: float = 0.005
     friction_weight: float = 0.1
     max_friction: float = 2.0
     threshold: float = 0.5
@@ -80,6 +90,8 @@ class PadRayConfig:
         check_number(self.contact_reach, "contact_reach", 0.0, what="a positive distance in metres",
                      open_lo=True)
         check_number(self.friction, "friction", 0.0, what="a positive coefficient", open_lo=True)
+        check_number(self.area_tol, "area_tol", 0.0, what="a non-negative distance in metres")
+        check_number(self.clearance, "clearance", 0.0, what="a non-negative distance in metres")
         check_number(self.threshold, "threshold")
 
     def pad_points(self, gripper: PandaGripper = PANDA) -> np.ndarray:
@@ -102,6 +114,7 @@ class PadRayQuality:
         success: (N,) bool, ``quality >= config.threshold``.
         width: (N,) closing width at first contact, metres (NaN where a pad touches nothing).
         friction: (N,) friction coefficient the contacts need (inf where a pad touches nothing).
+        area: (N,) contact area share of the pads (0 where a pad touches nothing).
         touch: (N, 2) bool, the -x pad (column 0) and the +x pad (column 1) touch the object.
         contacts: (N, 2, 3) first-contact points of the -x and +x pads in the mesh frame, metres (NaN
             where that pad touches nothing).
@@ -111,6 +124,7 @@ class PadRayQuality:
     success: np.ndarray
     width: np.ndarray
     friction: np.ndarray
+    area: np.ndarray
     touch: np.ndarray
     contacts: np.ndarray
 
@@ -212,10 +226,12 @@ def pad_ray_quality(
         per_pad = np.stack([_required_friction(d[:, p], yz, grid, cfg.contact_reach) for p in (0, 1)], 1)
         mu[both] = per_pad.max(axis=1)
     with np.errstate(invalid="ignore"):
+        share = (dist <= first[..., None] + cfg.area_tol).mean(axis=2)  # (N, 2)
+        area = np.where(both, share.min(axis=1), 0.0)
         quality = np.where(
             both,
-            (1.0 - width / opening) - cfg.friction_weight * np.minimum(mu, cfg.max_friction)
-            - (mu > cfg.friction),
+            (1.0 - (1.0 - area) * width / opening) - cfg.friction_weight * np.minimum(mu, cfg.max_friction)
+            - (mu > cfg.friction) - (width > opening - 2 * cfg.clearance),
             -1.0,
         )
     # first-contact points: the ray of each pad with the nearest hit
@@ -230,6 +246,7 @@ def pad_ray_quality(
         success=quality >= cfg.threshold,
         width=width,
         friction=mu,
+        area=area,
         touch=touch,
         contacts=contacts,
     )

@@ -44,7 +44,9 @@ from typing import Any
 
 import numpy as np
 
+from pcfgrasp.data.noise import SensorNoise
 from pcfgrasp.data.objects import CATEGORIES, TEST_CATEGORIES, UNSEEN_CATEGORIES, make_object
+from pcfgrasp.data.quality import PadRayConfig
 from pcfgrasp.evaluation.cell import CAMERA_PLACEMENTS, CellConfig, RobotCell
 
 __all__ = [
@@ -297,8 +299,10 @@ def method_fingerprint(name: str, weights_dir: str | None = None) -> str:
     spec = METHODS[name]
     if spec.kind == "oracle":  # the labeller's settings decide its grasps
         from pcfgrasp.data.context import ContextLabelConfig
+        from pcfgrasp.evaluation.oracle import ORACLE_VERSION
 
-        return "oracle:" + hashlib.sha256(repr(ContextLabelConfig()).encode()).hexdigest()[:12]
+        key = repr((ORACLE_VERSION, ContextLabelConfig()))
+        return "oracle:" + hashlib.sha256(key.encode()).hexdigest()[:12]
     if spec.kind != "network":
         return f"{spec.kind}:{spec.weights}" if spec.weights else spec.kind
     from pcfgrasp.models.pretrained import pretrained_paths
@@ -318,9 +322,9 @@ def setup_id(config: ExperimentConfig) -> str:
     """A short id (12 hex digits) of the settings that change a trial's outcome besides its key and the
     method's weights: the seed, the collision filter, ``max_grasps``, the opening, the closing filter and
     the collision filter's hand model (these two only when not the original, so that the ids of earlier
-    runs stay valid) and the cell (except the camera placement, which
-    is part of the key). Experiments that differ only in their lists (methods, categories, trials, cameras,
-    scenarios) or worker count share it, and so share trials."""
+    runs stay valid), the cell (except the camera placement, which is part of the key) and, with the
+    sensor noise model, its parameters. Experiments that differ only in their lists (methods, categories,
+    trials, cameras, scenarios) or worker count share it, and so share trials."""
     d = config.to_dict()
     cell = dict(d["cell"])
     cell.pop("camera", None)
@@ -330,6 +334,10 @@ def setup_id(config: ExperimentConfig) -> str:
         keep["closing_min_points"] = d["closing_min_points"]
     if d.get("collision_hand", "box") != "box":
         keep["collision_hand"] = d["collision_hand"]
+    if cell.get("noise") == "sensor":
+        # the sensor model's parameters (its depth-scale error was 10x too large before 2026-12-16):
+        # trials with another model are not reused
+        keep["sensor_noise"] = asdict(SensorNoise())
     return hashlib.sha256(json.dumps(_jsonable(keep), sort_keys=True).encode()).hexdigest()[:12]
 
 
@@ -390,6 +398,8 @@ def run_trial(
             t1 = time.perf_counter()
             res, err = _plan(planner, obs, oid, config.max_grasps)
             rec["plan_ms"] = (time.perf_counter() - t1) * 1e3
+            if spec.kind == "oracle":
+                planner.close()
             if res is None or len(res) == 0:
                 rec.update(outcome="no_grasp", detail=err or "no grasp passed the filters", n_grasps=0)
             else:
@@ -401,6 +411,8 @@ def run_trial(
                     n_grasps=len(res),
                     score=float(res.final_scores[0]),
                 )
+                if "n_below_threshold" in res.info:  # the oracle: was its executed grasp a label success?
+                    rec["label_success"] = bool(res.final_scores[0] >= PadRayConfig().threshold)
         rec["sim_s"] = time.perf_counter() - t0 - rec["plan_ms"] / 1e3
         out.append(rec)
     return out

@@ -160,10 +160,12 @@ def measure_acronym_agreement(
     stage = np.full(total, -1, dtype=np.int64)
     done = np.zeros(total, dtype=bool)
     key = hashlib.sha1(repr((str(h5_path), idx.tolist(), asdict(config))).encode()).hexdigest()
+    cpu_before = 0.0  # CPU seconds of the chunks a checkpoint holds
     if checkpoint is not None and os.path.isfile(checkpoint):
         ck = np.load(checkpoint, allow_pickle=False)
         if str(ck["key"]) == key:
             pred, disp, stage, done = ck["pred"], ck["disp"], ck["stage"], ck["done"]
+            cpu_before = float(ck["cpu"]) if "cpu" in ck.files else float("nan")
     todo = idx[~done[idx]]
     chunks = [todo[i : i + chunk] for i in range(0, len(todo), chunk)]
     jobs = [(str(h5_path), None if mesh_root is None else str(mesh_root), c, config) for c in chunks]
@@ -174,7 +176,7 @@ def measure_acronym_agreement(
         if checkpoint is None:
             return
         tmp = f"{checkpoint}.tmp.npz"
-        np.savez(tmp, key=key, pred=pred, disp=disp, stage=stage, done=done)
+        np.savez(tmp, key=key, pred=pred, disp=disp, stage=stage, done=done, cpu=cpu_before + cpu)
         os.replace(tmp, checkpoint)
 
     from tqdm import tqdm
@@ -203,7 +205,7 @@ def measure_acronym_agreement(
     metrics = agreement_metrics(pred[idx], obj.success[idx])
     metrics.update(
         grasps_per_second=len(todo) / seconds if seconds > 0 and len(todo) else float("nan"),
-        grasps_per_cpu_second=len(todo) / cpu if cpu > 0 else float("nan"),
+        grasps_per_cpu_second=len(idx) / (cpu_before + cpu) if cpu_before + cpu > 0 else float("nan"),
         seconds=seconds,
         workers=workers,
         config=asdict(config),
@@ -302,12 +304,16 @@ def generated_agreement(
     pad_rays: PadRayConfig | None = None,
     density: float = 150.0,
     verbose: bool = True,
+    checkpoint_dir: str | os.PathLike | None = None,
 ) -> list[dict]:
     """The pad-ray labeller against the physics labeller on procedural objects (no FleX labels there).
 
     For each category one instance (``make_object(category, seed)``) gets ``n`` random collision-free
     antipodal candidates (:func:`pcfgrasp.data.antipodal.sample_antipodal_grasps`, free-floating, as the
     physics labeller of v1 tested them), which both labellers label; the physics outcome is the reference.
+
+    With ``checkpoint_dir`` each object's physics outcome is saved there and reused by a later run with
+    the same object, candidates and shake-test settings (the pad rays are always recomputed).
 
     Returns:
         One dict per object: ``object``, ``category``, :func:`agreement_metrics` of the pad-ray bit against
@@ -325,12 +331,23 @@ def generated_agreement(
         c0 = time.process_time()
         q = pad_ray_quality(obj.mesh, T, pad_rays)
         pad_cpu = time.process_time() - c0
-        with GraspSimulator(obj.mesh, shake, density, 1.0) as sim:
-            res = sim.run_many(T)
-        row = {"object": obj.name, "category": category, **agreement_metrics(q.success, res.success),
-               "roc_auc": roc_auc(q.quality, res.success), "physics_success": float(res.success.mean()),
+        key = hashlib.sha1(repr((obj.name, T.round(9).tobytes(), asdict(shake or ShakeTestConfig()),
+                                 density)).encode()).hexdigest()
+        ck = None if checkpoint_dir is None else os.path.join(str(checkpoint_dir), f"{obj.name}.npz")
+        if ck is not None and os.path.isfile(ck) and str(np.load(ck)["key"]) == key:
+            saved = np.load(ck)
+            success, cpu = saved["success"].astype(bool), float(saved["cpu_seconds"])
+        else:
+            with GraspSimulator(obj.mesh, shake, density, 1.0) as sim:
+                res = sim.run_many(T)
+            success, cpu = res.success, res.cpu_seconds
+            if ck is not None:
+                os.makedirs(str(checkpoint_dir), exist_ok=True)
+                np.savez(ck, key=key, success=success, cpu_seconds=cpu)
+        row = {"object": obj.name, "category": category, **agreement_metrics(q.success, success),
+               "roc_auc": roc_auc(q.quality, success), "physics_success": float(success.mean()),
                "pad_rays_success": float(q.success.mean()),
-               "physics_grasps_per_cpu_second": len(T) / res.cpu_seconds if res.cpu_seconds else float("nan"),
+               "physics_grasps_per_cpu_second": len(T) / cpu if cpu else float("nan"),
                "pad_rays_grasps_per_cpu_second": len(T) / pad_cpu if pad_cpu > 0 else float("inf")}
         rows.append(row)
         if verbose:
@@ -387,7 +404,7 @@ def main(argv: list[str] | None = None) -> int:
 
         cats = {"all": CATEGORIES, "test": TEST_CATEGORIES}.get(args.generated) or tuple(
             s.strip() for s in args.generated.split(",") if s.strip())
-        rows = generated_agreement(tuple(cats), args.n or 300)
+        rows = generated_agreement(tuple(cats), args.n or 300, checkpoint_dir=args.checkpoint_dir)
         if args.json:
             with open(args.json, "w") as f:
                 json.dump(rows, f, indent=2, default=str)
