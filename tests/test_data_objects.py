@@ -27,7 +27,7 @@ from pcfgrasp.data.splits import SplitConfig, make_split, split_from_config
 
 SEEDS = (0, 1, 2)
 # hollow or wide vessels (graspable at the rim wall) and the bear (by a limb, ear or the head)
-PART_GRASPED = {"bowl", "vase", "wineglass", "mug", "cup", "bear"}
+PART_GRASPED = {"bowl", "vase", "wineglass", "mug", "cup", "bear", "tumbler"}
 
 
 @pytest.fixture(scope="module")
@@ -41,6 +41,7 @@ def test_category_sets() -> None:
     assert set(UNSEEN_CATEGORIES) == {"apple", "banana", "bear", "bowl", "mouse"}
     assert set(UNSEEN_CATEGORIES) <= set(TEST_CATEGORIES)
     assert len(set(CATEGORIES) - set(TEST_CATEGORIES)) >= 8
+    assert len(CATEGORIES) >= 30  # data v2: at least 30 household categories
     assert not set(TRAIN_CATEGORIES) & set(UNSEEN_CATEGORIES)
     assert set(CATEGORY_INFO) == set(CATEGORIES)
 

@@ -87,7 +87,7 @@ class GenerateConfig:
     """
 
     seed: int = 0
-    n_train_per_category: int = 12
+    n_train_per_category: int = 24
     n_val_per_category: int = 2
     n_test_per_category: int = 2
     n_views: int = 48

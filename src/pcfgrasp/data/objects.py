@@ -222,6 +222,38 @@ CATEGORY_INFO: dict[str, CategoryInfo] = {
         "height 8.5-12 cm (with stem), bulb diameter 6-8 cm, leaning", (950.0, 1050.0), (0.4, 0.6)
     ),
     "soap": CategoryInfo("superellipsoid bar 7-10 x 5-7 x 2.4-3.6 cm", (900.0, 1100.0), (0.2, 0.4)),
+    "tumbler": CategoryInfo(
+        "drinking glass, height 8-14 cm, top 6.4-8.4 cm, bottom 5-7 cm, wall 2-3.5 mm, base 4-12 mm",
+        (2400.0, 2600.0),
+        (0.3, 0.5),
+    ),
+    "flashlight": CategoryInfo(
+        "barrel 12-22 cm x 2.4-4 cm, head 3-5 cm long, 1.1-1.5 x the barrel's diameter",
+        (700.0, 1200.0),
+        (0.5, 0.8),
+    ),
+    "remote": CategoryInfo(
+        "remote control 15-21 x 4-5.5 x 1.8-2.6 cm, corners 3-6 mm", (600.0, 900.0), (0.5, 0.8)
+    ),
+    "marker": CategoryInfo(
+        "marker pen 11-14 cm x 1.2-1.8 cm, cap 4-5.5 cm slightly wider, rounded ends",
+        (700.0, 1000.0),
+        (0.4, 0.6),
+    ),
+    "sponge": CategoryInfo("sponge 8.5-12 x 5.5-7.5 x 2.5-4.5 cm, corners 2-5 mm", (30.0, 80.0), (0.8, 1.0)),
+    "stapler": CategoryInfo(
+        "side profile 13-18 cm long, 4-6.5 cm high, arm wedge; width 3-4 cm", (800.0, 1300.0), (0.4, 0.6)
+    ),
+    "shampoo": CategoryInfo(
+        "oval bottle, body 14-20 cm, 5-7 x 3-4.5 cm, tapered shoulder, cap 2.5-3.5 cm", (800.0, 1100.0),
+        (0.3, 0.5),
+    ),
+    "pill_bottle": CategoryInfo(
+        "height 6-10 cm, diameter 3.2-5.2 cm, cap 1.5-2.2 cm, slightly wider", (500.0, 800.0), (0.4, 0.6)
+    ),
+    "candle": CategoryInfo(
+        "pillar candle, height 6-12 cm, diameter 5-8 cm, rounded edge", (850.0, 950.0), (0.3, 0.5)
+    ),
 }
 
 #: Every procedural category.
@@ -741,6 +773,109 @@ def _soap(rng: np.random.Generator) -> tuple[trimesh.Trimesh, dict]:
     return ring_mesh(rings, (0, 0, c), (0, 0, -c)), {"extents": [2 * a, 2 * b, 2 * c]}
 
 
+def _tumbler(rng: np.random.Generator) -> tuple[trimesh.Trimesh, dict]:
+    h = rng.uniform(0.08, 0.14)
+    rt, rb = rng.uniform(0.032, 0.042), rng.uniform(0.025, 0.035)
+    rb = min(rb, rt)
+    t = rng.uniform(0.002, 0.0035)
+    tb = rng.uniform(0.004, 0.012)
+    rbi = rb - t + (rt - rb) * tb / h
+    profile = np.array(
+        [[0.0, 0.0], [rb - 0.002, 0.0], [rb, 0.002], [rt, h], [rt - t, h], [rbi, tb], [0.0, tb]]
+    )
+    params = {"height": h, "top_diameter": 2 * rt, "bottom_diameter": 2 * rb}
+    return revolve_profile(profile, _SECTIONS), params
+
+
+def _flashlight(rng: np.random.Generator) -> tuple[trimesh.Trimesh, dict]:
+    length, r = rng.uniform(0.12, 0.22), rng.uniform(0.012, 0.020)
+    head, rh = rng.uniform(0.03, 0.05), r * rng.uniform(1.1, 1.5)
+    z0 = length - head
+    profile = np.array(
+        [
+            [0.0, 0.0], [r - 0.002, 0.0], [r, 0.002], [r, z0 - 0.01], [rh, z0],
+            [rh, length - 0.002], [rh - 0.002, length], [0.0, length],
+        ]
+    )
+    return revolve_profile(profile, _SECTIONS), {"length": length, "diameter": 2 * r, "head_diameter": 2 * rh}
+
+
+def _remote(rng: np.random.Generator) -> tuple[trimesh.Trimesh, dict]:
+    ext = np.array([rng.uniform(0.15, 0.21), rng.uniform(0.04, 0.055), rng.uniform(0.018, 0.026)])
+    return rounded_box(ext, rng.uniform(0.003, 0.006)), {"extents": ext.tolist()}
+
+
+def _marker(rng: np.random.Generator) -> tuple[trimesh.Trimesh, dict]:
+    length, r = rng.uniform(0.11, 0.14), rng.uniform(0.006, 0.009)
+    cap, rc = rng.uniform(0.04, 0.055), r + rng.uniform(0.0005, 0.0015)
+    a = np.linspace(0.0, np.pi / 2, 6)
+    bottom = np.stack([r * np.sin(a), r * 0.6 * (1 - np.cos(a))], axis=1)  # rounded end
+    top = np.stack([rc * np.cos(a), length - rc * 0.6 * (1 - np.cos(a[::-1]))], axis=1)
+    top = top[np.argsort(top[:, 1])]
+    profile = np.concatenate(
+        [[[0.0, 0.0]], bottom[1:], [[r, length - cap], [rc, length - cap]], top[top[:, 0] > 1e-9],
+         [[0.0, length]]]
+    )
+    return revolve_profile(profile, 32), {"length": length, "diameter": 2 * r, "cap_length": cap}
+
+
+def _sponge(rng: np.random.Generator) -> tuple[trimesh.Trimesh, dict]:
+    ext = np.array([rng.uniform(0.085, 0.12), rng.uniform(0.055, 0.075), rng.uniform(0.025, 0.045)])
+    return rounded_box(ext, rng.uniform(0.002, 0.005)), {"extents": ext.tolist()}
+
+
+def _stapler(rng: np.random.Generator) -> tuple[trimesh.Trimesh, dict]:
+    length, height = rng.uniform(0.13, 0.18), rng.uniform(0.04, 0.065)
+    width = rng.uniform(0.03, 0.04)
+    base = height * rng.uniform(0.3, 0.4)
+    poly = np.array(
+        [
+            [0.0, 0.0], [length, 0.0], [length, base], [length * 0.97, height * 0.8],
+            [length * 0.1, height], [0.0, height * 0.85],
+        ]
+    )
+    return extrude_polygon(poly, width), {"length": length, "height": height, "width": width}
+
+
+def _shampoo(rng: np.random.Generator) -> tuple[trimesh.Trimesh, dict]:
+    hb = rng.uniform(0.14, 0.20)
+    a, b = rng.uniform(0.025, 0.035), rng.uniform(0.015, 0.0225)
+    rc, hc = rng.uniform(0.0125, 0.0175), rng.uniform(0.015, 0.025)
+    phi = np.arange(_SECTIONS) * (2 * np.pi / _SECTIONS)
+    zs, sec = [], []
+    for z, f in ((0.0005, 0.85), (0.002, 0.96), (0.006, 1.0), (hb * 0.75, 1.0)):
+        zs.append(z)
+        sec.append(superellipse(phi, a * f, b * f, 2.6))
+    for s in np.linspace(0.25, 1.0, 4):  # the shoulder, oval to the round cap
+        zs.append(hb * 0.75 + s * hb * 0.25)
+        sec.append(superellipse(phi, a + (rc - a) * s, b + (rc - b) * s, 2.6 - 0.6 * s))
+    zs.append(hb + hc)
+    sec.append(superellipse(phi, rc, rc, 2.0))
+    mesh = loft(np.array(zs), sec, np.array([0.0, 0.0, hb + hc + 0.001]), np.array([0.0, 0.0, 0.0]))
+    return mesh, {"body_height": hb, "width": 2 * a, "depth": 2 * b, "cap_height": hc}
+
+
+def _pill_bottle(rng: np.random.Generator) -> tuple[trimesh.Trimesh, dict]:
+    h, r = rng.uniform(0.06, 0.10), rng.uniform(0.016, 0.026)
+    cap, rc = rng.uniform(0.015, 0.022), r + rng.uniform(0.001, 0.003)
+    profile = np.array(
+        [
+            [0.0, 0.0], [r - 0.002, 0.0], [r, 0.002], [r, h - cap], [rc, h - cap],
+            [rc, h - 0.002], [rc - 0.002, h], [0.0, h],
+        ]
+    )
+    return revolve_profile(profile, _SECTIONS), {"height": h, "diameter": 2 * r, "cap_height": cap}
+
+
+def _candle(rng: np.random.Generator) -> tuple[trimesh.Trimesh, dict]:
+    h, r = rng.uniform(0.06, 0.12), rng.uniform(0.025, 0.04)
+    e = rng.uniform(0.002, 0.005)
+    a = np.linspace(0.0, np.pi / 2, 5)
+    edge = np.stack([r - e + e * np.sin(a), h - e + e * np.cos(a)], axis=1)[::-1]
+    profile = np.concatenate([[[0.0, 0.0], [r - 0.002, 0.0], [r, 0.002]], edge, [[0.0, h - 0.003]]])
+    return revolve_profile(profile, _SECTIONS), {"height": h, "diameter": 2 * r}
+
+
 _BUILDERS: dict[str, Callable[[np.random.Generator], tuple[trimesh.Trimesh, dict]]] = {
     "apple": _apple,
     "banana": _banana,
@@ -763,6 +898,15 @@ _BUILDERS: dict[str, Callable[[np.random.Generator], tuple[trimesh.Trimesh, dict
     "hammer": _hammer,
     "pear": _pear,
     "soap": _soap,
+    "tumbler": _tumbler,
+    "flashlight": _flashlight,
+    "remote": _remote,
+    "marker": _marker,
+    "sponge": _sponge,
+    "stapler": _stapler,
+    "shampoo": _shampoo,
+    "pill_bottle": _pill_bottle,
+    "candle": _candle,
 }
 
 
