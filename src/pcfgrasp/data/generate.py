@@ -443,20 +443,13 @@ def _object_contacts(
             sets.append(_contact_set(task, acr.contacts[sel], acr.transforms[sel]))
         return sets, int(ok.sum()), len(ok), (poses, probs)
     if acr.contacts is not None and acr.contact_valid is not None:
-        pts, valid = acr.contacts[ok], acr.contact_valid[ok]
-        T = acr.transforms[ok]
-        pts, T = pts[valid], T[valid]
-        diff = pts[:, 1] - pts[:, 0]
-        width = np.linalg.norm(diff, axis=1)
-        keep = width > 1e-6
-        pts, T, diff, width = pts[keep], T[keep], diff[keep], width[keep]
-        baseline = diff / width[:, None]
-        approach = T[:, :3, 2]
+        valid = acr.contact_valid[ok]
+        sets = [_contact_set(task, acr.contacts[ok][valid], acr.transforms[ok][valid])]
     else:
         gc = finger_contacts(obj().mesh, acr.transforms[ok])
         v = gc.valid & (gc.width > 1e-6)
-        pts, approach, baseline, width = gc.points[v], gc.approach[v], gc.baseline[v], gc.width[v]
-    sets = [ObjectContacts(task.name, task.category, pts, approach, baseline, width)]
+        sets = [ObjectContacts(task.name, task.category, gc.points[v], gc.approach[v], gc.baseline[v],
+                               gc.width[v])]
     return sets, int(ok.sum()), len(ok), None
 
 
