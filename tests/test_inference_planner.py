@@ -400,3 +400,18 @@ def test_pipeline_bench_runs(capsys, tmp_path) -> None:
     assert "completion" not in rows[1]["ms"] and rows[1]["ratio"] > 0
     with pytest.raises(ValueError, match="--sizes"):
         pipeline.run(parser.parse_args(["--sizes", "huge"]))
+
+
+def test_commanded_openings_reach_every_output_format(planner, scene, tmp_path) -> None:
+    from pcfgrasp.inference.graspnet import graspnet_to_poses
+
+    for policy in ("full", "predicted"):
+        r = planner.with_config(opening=policy).plan(scene.observation, max_grasps=8)
+        files = r.save(tmp_path / policy)
+        for fmt in ("json", "npz"):
+            back = read_results(files[fmt])
+            assert np.allclose(back["openings"], r.openings), (policy, fmt)
+            assert np.allclose(back["poses_camera"], r.poses)
+            assert np.allclose(back["poses_robot"], r.poses_robot)
+        poses, openings, _ = graspnet_to_poses(np.load(files["graspnet"]))
+        assert np.allclose(openings, r.openings) and np.allclose(poses, r.poses, atol=1e-9), policy

@@ -102,9 +102,10 @@ class PlanResult:
         """Write the grasps (:func:`pcfgrasp.inference.writers.write_results`) and ``<name>_cloud.npz``.
 
         The JSON file has every grasp as a 4x4 matrix and as position + quaternion (xyzw), with width,
-        opening, score and final score, in the camera frame and (with ``T_robot_camera``) the robot frame;
-        the NPZ file has the same arrays; ``<name>_graspnet.npy`` is a GraspNet-API ``GraspGroup`` array
-        (camera frame, final scores). ``<name>_cloud.npz`` holds ``points``, ``completion`` and ``mean``.
+        the commanded opening (``openings``), score and final score, in the camera frame and (with
+        ``T_robot_camera``) the robot frame; the NPZ file has the same arrays; ``<name>_graspnet.npy`` is
+        a GraspNet-API ``GraspGroup`` array (camera frame, final scores, the openings as its widths).
+        ``<name>_cloud.npz`` holds ``points``, ``completion`` and ``mean``.
 
         Returns:
             ``{"json" | "npz" | "graspnet" | "cloud": path}``.
@@ -115,7 +116,7 @@ class PlanResult:
         written = write_results(
             out_dir, self.poses, self.scores, self.widths, final_scores=self.final_scores,
             contacts=self.contacts, T_robot_camera=self.T_robot_camera, name=name, formats=formats,
-            metadata=meta,
+            metadata=meta, openings=self.openings,
         )
         cloud = Path(out_dir) / f"{name}_cloud.npz"
         arrays = {"points": self.points, "mean": self.mean}

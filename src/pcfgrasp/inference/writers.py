@@ -119,6 +119,7 @@ def write_results(
     formats: Sequence[str] = ("json", "npz", "graspnet"),
     metadata: Mapping[str, Any] | None = None,
     graspnet_depth: float = GRASPNET_DEPTH,
+    openings: object = None,
 ) -> dict[str, Path]:
     """Write planned grasps as JSON, NPZ and/or a GraspNet-API array.
 
@@ -136,6 +137,9 @@ def write_results(
         formats: any of ``"json"``, ``"npz"``, ``"graspnet"``.
         metadata: extra JSON-serialisable information stored in the JSON and NPZ files.
         graspnet_depth: the GraspNet depth of :func:`poses_to_graspnet`.
+        openings: (M,) commanded finger openings in metres, written as each grasp's ``opening`` (and the
+            GraspNet width); default ``min(width + 0.005, 0.08)`` from ``widths``.
+            :meth:`PlanResult.save <pcfgrasp.inference.result.PlanResult.save>` passes the planner's own.
 
     Returns:
         ``{format: path}`` of the files written.
@@ -163,7 +167,10 @@ def write_results(
     unknown = set(formats) - {"json", "npz", "graspnet"}
     if unknown:
         raise ValueError(f"formats: unknown {sorted(unknown)} (expected json, npz, graspnet)")
-    openings = np.asarray(opening_from_width(w), dtype=np.float64)
+    if openings is None:
+        openings = np.asarray(opening_from_width(w), dtype=np.float64)
+    else:
+        openings = vec(openings, "openings", (m,))
     poses_robot = None if T is None else T @ poses
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
