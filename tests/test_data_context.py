@@ -15,7 +15,7 @@ from pcfgrasp.gripper import PANDA
 
 def test_resting_poses_are_trimesh_stable_poses_most_likely_first() -> None:
     box = trimesh.creation.box((0.04, 0.06, 0.10))
-    poses, probs = resting_poses(box, coverage=0.95)
+    poses, probs = resting_poses(box, coverage=0.95, merge_tolerance=None)
     ref_T, ref_p = trimesh.poses.compute_stable_poses(box.convex_hull, center_mass=box.center_mass)
     ref_p = np.asarray(ref_p) / np.sum(ref_p)
     order = np.argsort(-ref_p, kind="stable")
@@ -34,8 +34,36 @@ def test_resting_poses_are_trimesh_stable_poses_most_likely_first() -> None:
         resting_poses(box, coverage=0.0)
     with pytest.raises(ValueError, match=r"^max_poses:"):
         resting_poses(box, max_poses=0)
-    capped, _ = resting_poses(box, coverage=1.0, max_poses=2)
+    with pytest.raises(ValueError, match=r"^merge_tolerance:"):
+        resting_poses(box, merge_tolerance=-1.0)
+    capped, _ = resting_poses(box, coverage=1.0, max_poses=2, merge_tolerance=None)
     assert len(capped) == 2
+
+
+def test_resting_poses_that_show_the_table_the_same_shape_are_one_pose() -> None:
+    # a box's opposite faces give the same resting shape (a half turn): six stable poses, three distinct
+    box = trimesh.creation.box((0.04, 0.06, 0.10))
+    _, raw = resting_poses(box, coverage=1.0, merge_tolerance=None)
+    poses, probs = resting_poses(box, coverage=1.0)
+    assert len(raw) == 6 and len(poses) == 3
+    assert probs.sum() == pytest.approx(1.0) and np.all(np.diff(probs) <= 0)
+    heights = sorted(float(np.ptp((box.vertices @ T[:3, :3].T)[:, 2])) for T in poses)
+    assert np.allclose(heights, [0.04, 0.06, 0.10])  # one pose per face pair, each resting on that face
+    # a cylinder's hull has one stable pose per side facet: all of them are "lying on its side"
+    can = trimesh.creation.cylinder(radius=0.03, height=0.12, sections=48)
+    T_raw, p_raw = resting_poses(can, coverage=0.95, max_poses=100, merge_tolerance=None)
+    T_m, p_m = resting_poses(can, coverage=0.95, max_poses=100)
+    assert len(T_raw) > 40 and len(T_m) <= 2 and p_m.sum() >= 0.95
+    lying = np.abs(T_m[0][2, :3] @ np.array([0.0, 0.0, 1.0])) < 1e-6  # the cylinder's axis is horizontal
+    assert lying and p_m[0] == pytest.approx(p_raw[np.abs(T_raw[:, 2, 2]) < 1e-6].sum(), abs=1e-9)
+    # without symmetry nothing merges: the hull of an L with legs of 10 and 8 cm (equal legs would make it
+    # mirror-symmetric, and lying on its top and on its bottom face would be the same pose)
+    ell = trimesh.util.concatenate([trimesh.creation.box((0.10, 0.03, 0.02)),
+                                    trimesh.creation.box((0.03, 0.05, 0.02), trimesh.transformations.
+                                                         translation_matrix((0.035, 0.04, 0.0)))]).convex_hull
+    T_raw, p_raw = resting_poses(ell, coverage=1.0, max_poses=100, merge_tolerance=None)
+    T_m, p_m = resting_poses(ell, coverage=1.0, max_poses=100)
+    assert len(T_m) == len(T_raw) and np.allclose(p_m, p_raw)
 
 
 def _brute_force_lowest_z(world: np.ndarray, opening: float, approach: float) -> np.ndarray:

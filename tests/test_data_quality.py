@@ -28,16 +28,25 @@ def test_box_pinched_across_parallel_faces_holds_at_low_friction() -> None:
         assert q.friction[0] == pytest.approx(0.0, abs=1e-9)
         # 6 of the 9 ray rows reach the 5 cm high faces: the pads lie flat on 6/9 of their rays
         assert q.area[0] == pytest.approx(6 / 9)
-        assert q.quality[0] == pytest.approx(1.0 - (1 - 6 / 9) * 0.03 / 0.08)
+        assert q.quality[0] == pytest.approx(1.0 - 0.5 * (1 - 6 / 9) * 0.03 / 0.08)
         assert np.allclose(q.contacts[0, :, 0], [-0.015, 0.015], atol=1e-9)  # on the two faces
     # an off-centre box is pushed by the coupled fingers: the same closing width
     q = pad_ray_quality(box, _pinch((0.01, 0.0, 0.0)))
     assert q.width[0] == pytest.approx(0.03, abs=1e-9) and q.success[0]
 
 
-def test_wide_curved_body_fails_flat_faces_hold() -> None:
-    ball = pad_ray_quality(trimesh.creation.icosphere(subdivisions=5, radius=0.035), _pinch())
-    assert ball.width[0] == pytest.approx(0.07, abs=2e-4) and ball.area[0] < 0.4 and not ball.success[0]
+def test_wide_curved_body_pays_for_its_width_flat_faces_hold() -> None:
+    sphere = trimesh.creation.icosphere(subdivisions=5, radius=0.035)
+    ball = pad_ray_quality(sphere, _pinch())
+    assert ball.width[0] == pytest.approx(0.07, abs=2e-4) and ball.area[0] < 0.4
+    # the default charges half the width penalty (PyBullet and a real Panda hold a 7 cm ball) ...
+    assert ball.success[0]
+    assert ball.quality[0] == pytest.approx(1 - 0.5 * (1 - ball.area[0]) * ball.width[0] / 0.08
+                                            - 0.1 * ball.friction[0], abs=1e-9)
+    # ... the whole penalty (the fit to FleX's labels) fails it, and a ball wider still fails by clearance
+    assert not pad_ray_quality(sphere, _pinch(), PadRayConfig(width_weight=1.0)).success[0]
+    wider = pad_ray_quality(trimesh.creation.icosphere(subdivisions=5, radius=0.0365), _pinch())
+    assert wider.width[0] > 0.07 and not wider.success[0] and wider.quality[0] < 0
     # pads flat on a 7 cm box's parallel faces hold it (every ray of both pads touches)
     box = pad_ray_quality(trimesh.creation.box((0.07, 0.05, 0.12)), _pinch())
     assert box.width[0] == pytest.approx(0.07, abs=1e-9) and box.area[0] == 1.0 and box.success[0]

@@ -54,7 +54,7 @@ class ContextLabelConfig:
 
     # -- resting poses
     coverage: float = 0.95
-    max_poses: int = 8
+    max_poses: int = 16
     # -- candidates
     n_candidates: int = 2000
     approach_distance: float = 0.1

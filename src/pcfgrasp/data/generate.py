@@ -101,7 +101,7 @@ class GenerateConfig:
     label_density: float | None = 150.0
     labeller: str = "pad_rays"
     pose_coverage: float = 0.95
-    max_poses: int = 8
+    max_poses: int = 16
     extra_sources: tuple[str, ...] = ()
     max_extra: int = 1000
 

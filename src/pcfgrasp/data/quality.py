@@ -20,16 +20,17 @@ across the pad's width). The first hit of each ray is where that point of the pa
 - **Contact area** ``a``: the smaller of the two pads' shares of rays that touch within ``area_tol`` of
   the pad's first contact: about 1 when both pads lie flat on parallel faces, small for the edge, point
   and line contacts on curved, thin or slanted parts.
-- **Quality** ``q = (1 - (1 - a) w / max_opening) - friction_weight * min(mu, max_friction)``, minus 1
-  when the contacts need more friction than ``friction`` (the object's coefficient: such a grasp slips
-  whatever its width, so it ranks below every feasible one) and minus 1 when the object leaves less than
-  ``clearance`` beside each open finger (``w > max_opening - 2 clearance``: a real approach pushes it);
-  higher is better, and a grasp whose pads do not both touch gets ``q = -1``. A grasp is labelled a
+- **Quality** ``q = 1 - width_weight (1 - a) w / max_opening - friction_weight min(mu, max_friction)``,
+  minus 1 when the contacts need more friction than ``friction`` (the object's coefficient: such a grasp
+  slips whatever its width, so it ranks below every feasible one) and minus 1 when the object leaves less
+  than ``clearance`` beside each open finger (``w > max_opening - 2 clearance``: a real approach pushes
+  it); higher is better, and a grasp whose pads do not both touch gets ``q = -1``. A grasp is labelled a
   success when ``q >= threshold``.
 
 Why width first: narrow grasps (rims, handles, legs, edges) are held in every simulator, wide ones across a
-curved body are often squeezed out; pads flat on parallel faces hold at any width that leaves room for
-the approach, so the contact area discounts the width. The measurements are in ``docs/labeller_agreement.md``.
+curved body are often squeezed out in FleX (less so in PyBullet and on a real Panda, hence
+``width_weight`` 0.5); pads flat on parallel faces hold at any width that leaves room for the approach,
+so the contact area discounts the width. The measurements are in ``docs/labeller_agreement.md``.
 """
 
 from __future__ import annotations
@@ -62,6 +63,12 @@ class PadRayConfig:
         friction: the friction coefficient available between pads and object (ACRONYM's convention: 1.0);
             grasps that need more fail.
         clearance: grasps whose closing width leaves less than this beside each open finger fail.
+        width_weight: how much of the width penalty a line or point contact pays (0: none, 1: the whole
+            ``w / max_opening``). A departure from the fit to FleX: at 1 the score agrees best with FleX's
+            labels (balanced accuracy 0.82 / 0.85 on the two ACRONYM files) but fails 91-100 % of the grasps
+            across cans, bottles, books and apples that PyBullet holds (FleX's soft contacts squeeze wide
+            grasps out, ``shared/design/LABELS.md``); at 0.5 it keeps 0.80 / 0.72 with the same ROC AUC
+            and holds those objects (``docs/labeller_agreement.md``).
         friction_weight: weight of the required friction in the quality.
         max_friction: required friction is capped at this coefficient in the quality's friction term.
         threshold: a grasp is a success when its quality is at least this.
@@ -78,6 +85,7 @@ class PadRayConfig:
     contact_reach: float = 0.01
     friction: float = 1.0
     clearance: float = 0.005
+    width_weight: float = 0.5
     friction_weight: float = 0.1
     max_friction: float = 2.0
     threshold: float = 0.5
@@ -85,7 +93,8 @@ class PadRayConfig:
     def __post_init__(self) -> None:
         check_int(self.rows, "rows", 2)
         check_int(self.cols, "cols", 2)
-        for name in ("half_width", "z_margin_joint", "z_margin_tip", "friction_weight", "max_friction"):
+        for name in ("half_width", "z_margin_joint", "z_margin_tip", "friction_weight", "max_friction",
+                     "width_weight"):
             check_number(getattr(self, name), name, 0.0, what="a non-negative number")
         check_number(self.contact_reach, "contact_reach", 0.0, what="a positive distance in metres",
                      open_lo=True)
@@ -230,7 +239,7 @@ def pad_ray_quality(
         area = np.where(both, share.min(axis=1), 0.0)
         quality = np.where(
             both,
-            (1.0 - (1.0 - area) * width / opening) - cfg.friction_weight * np.minimum(mu, cfg.max_friction)
+            (1.0 - cfg.width_weight * (1.0 - area) * width / opening) - cfg.friction_weight * np.minimum(mu, cfg.max_friction)
             - (mu > cfg.friction) - (width > opening - 2 * cfg.clearance),
             -1.0,
         )

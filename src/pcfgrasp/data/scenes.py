@@ -314,34 +314,142 @@ def place_on_table(mesh: trimesh.Trimesh, T: np.ndarray) -> np.ndarray:
     return T
 
 
+def _yaw_matrix(a: float) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+class _PoseShape:
+    """An object in one resting pose as surface points centred on the vertical through its centre of mass,
+    for telling whether two resting poses are the same up to a turn about the vertical (yaw)."""
+
+    def __init__(self, pts: np.ndarray, dense: np.ndarray) -> None:
+        from scipy.spatial import cKDTree
+
+        self.pts, self.dense = pts, dense
+        self.tree = cKDTree(dense)
+        # the horizontal principal direction (area-uniform samples): equal shapes have it turned by their yaw
+        xy = dense[:, :2] - dense[:, :2].mean(axis=0)
+        w, v = np.linalg.eigh(xy.T @ xy / len(xy))
+        self.isotropic = bool(w[1] <= 1.15 * w[0])
+        self.angle = float(np.arctan2(v[1, 1], v[0, 1]))
+        q = np.linspace(0.05, 0.95, 19)
+        self.zq = np.quantile(dense[:, 2], q)
+        self.rq = np.quantile(np.linalg.norm(xy, axis=1), q)
+
+    def same(self, other: _PoseShape, tolerance: float) -> bool:
+        """Whether ``other`` turned by some yaw lies within ``tolerance`` (metres, 95th-percentile surface
+        distance both ways) of ``self``."""
+        # yaw-invariant height and radius profiles first: most different poses end here
+        if max(np.max(np.abs(self.zq - other.zq)), np.max(np.abs(self.rq - other.rq))) > 2 * tolerance:
+            return False
+        if self.isotropic or other.isotropic:
+            yaws = np.radians(np.arange(0.0, 360.0, 10.0))
+            step = np.radians(10.0)
+        else:
+            d = self.angle - other.angle
+            yaws, step = np.array([d, d + np.pi]), np.radians(4.0)
+
+        def score(a: float) -> float:
+            R = _yaw_matrix(a)
+            cap = 4 * tolerance  # misses come back as inf: capped so that the quantiles stay finite
+            fwd = np.minimum(self.tree.query(other.pts @ R.T, k=1, distance_upper_bound=cap)[0], cap)
+            if np.quantile(fwd, 0.95) > tolerance:
+                return np.inf
+            back = np.minimum(other.tree.query(self.pts @ R, k=1, distance_upper_bound=cap)[0], cap)
+            return float(max(np.quantile(fwd, 0.95), np.quantile(back, 0.95)))
+
+        coarse = self.tree.query(np.stack([other.pts @ _yaw_matrix(a).T for a in yaws]).reshape(-1, 3),
+                                 k=1, distance_upper_bound=8 * tolerance)[0].reshape(len(yaws), -1)
+        for i in np.argsort(np.quantile(np.minimum(coarse, 8 * tolerance), 0.95, axis=1))[:3]:
+            for a in yaws[i] + np.linspace(-step / 2, step / 2, 5):
+                if score(float(a)) <= tolerance:
+                    return True
+        return False
+
+
 def resting_poses(
-    mesh: trimesh.Trimesh, coverage: float = 0.95, max_poses: int = 8
+    mesh: trimesh.Trimesh,
+    coverage: float = 0.95,
+    max_poses: int = 8,
+    merge_tolerance: float | None = 0.004,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The resting poses of ``mesh`` on a table, most likely first, that together hold ``coverage`` of the
     probability of where a dropped object ends up (trimesh's quasi-static stable-pose analysis).
+
+    A cylinder's convex hull has one stable pose per side facet (a can has 64 of probability ~0.013 each),
+    although every one of them shows the table the same object: poses whose posed shapes agree within
+    ``merge_tolerance`` after a turn about the vertical are one pose here, carrying the sum of their
+    probabilities (the grasps of one are the grasps of the others, turned). Agreement is the larger of the
+    two directed 95th-percentile surface distances between 256 points and a 16,000-point cloud of the other
+    pose, minimised over the yaw.
 
     Args:
         mesh: the object, metres (watertight for a meaningful centre of mass).
         coverage: the poses' probabilities add up to at least this (in (0, 1]) ...
         max_poses: ... unless more than this many would be needed.
+        merge_tolerance: metres; ``None`` keeps trimesh's poses as they are.
 
     Returns:
         ``(transforms, probabilities)``: (P, 4, 4) poses of the mesh frame in the table frame (z up, the
         lowest point on z = 0, centre of mass above the origin; :func:`place_on_table`) and their (P,)
-        probabilities among all stable poses (descending; identity with probability 1 when trimesh finds
-        none).
+        probabilities among all stable poses, merged ones summed (descending; identity with probability 1
+        when trimesh finds none).
     """
     if not 0 < coverage <= 1:
         raise ValueError(f"coverage: expected a fraction in (0, 1], got {coverage!r}")
     if isinstance(max_poses, bool) or not isinstance(max_poses, int) or max_poses < 1:
         raise ValueError(f"max_poses: expected a positive integer, got {max_poses!r}")
+    if merge_tolerance is not None and not (np.isfinite(merge_tolerance) and merge_tolerance > 0):
+        raise ValueError(f"merge_tolerance: expected a positive distance in metres or None, got {merge_tolerance!r}")
     transforms, probs = _stable_poses(mesh)
     if len(transforms) == 0:
         return place_on_table(mesh, np.eye(4))[None], np.ones(1)
     order = np.argsort(-probs, kind="stable")
-    n = int(np.searchsorted(np.cumsum(probs[order]), coverage - 1e-12) + 1)
-    keep = order[: min(n, max_poses, len(order))]
-    return np.stack([place_on_table(mesh, transforms[k]) for k in keep]), probs[keep]
+    if merge_tolerance is None:
+        n = int(np.searchsorted(np.cumsum(probs[order]), coverage - 1e-12) + 1)
+        keep = order[: min(n, max_poses, len(order))]
+        return np.stack([place_on_table(mesh, transforms[k]) for k in keep]), probs[keep]
+    # deterministic area-uniform samples of the surface, in the mesh frame
+    gen = np.random.default_rng(0)
+    tri = np.asarray(mesh.triangles)
+    area = np.asarray(mesh.area_faces, dtype=np.float64)
+
+    def sample(n: int) -> np.ndarray:
+        f = gen.choice(len(tri), size=n, p=area / area.sum())
+        u, v = gen.random((2, n))
+        flip = u + v > 1
+        u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
+        t = tri[f]
+        return t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
+
+    pts, dense = sample(256), sample(16000)
+
+    def shape(T: np.ndarray) -> _PoseShape:
+        def posed(x: np.ndarray) -> np.ndarray:
+            return x @ T[:3, :3].T + T[:3, 3]
+        return _PoseShape(posed(pts), posed(dense))
+
+    reps: list[int] = []
+    shapes: list[_PoseShape] = []
+    mass: list[float] = []
+    placed = {}
+    for k in order:
+        if sum(mass) >= coverage - 1e-12 and len(reps) > 0:
+            # the rest can only add to existing groups or become poses beyond the coverage: stop
+            break
+        placed[k] = place_on_table(mesh, transforms[k])
+        sk = shape(placed[k])
+        match = next((i for i, s in enumerate(shapes) if s.same(sk, merge_tolerance)), None)
+        if match is not None:
+            mass[match] += float(probs[k])
+        elif len(reps) < max_poses:
+            reps.append(int(k))
+            shapes.append(sk)
+            mass.append(float(probs[k]))
+    m = np.asarray(mass)
+    idx = np.argsort(-m, kind="stable")
+    return np.stack([placed[reps[i]] for i in idx]), m[idx]
 
 
 def make_scene(
