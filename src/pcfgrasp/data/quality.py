@@ -239,7 +239,8 @@ def pad_ray_quality(
         area = np.where(both, share.min(axis=1), 0.0)
         quality = np.where(
             both,
-            (1.0 - cfg.width_weight * (1.0 - area) * width / opening) - cfg.friction_weight * np.minimum(mu, cfg.max_friction)
+            1.0 - cfg.width_weight * (1.0 - area) * width / opening
+            - cfg.friction_weight * np.minimum(mu, cfg.max_friction)
             - (mu > cfg.friction) - (width > opening - 2 * cfg.clearance),
             -1.0,
         )

@@ -401,7 +401,9 @@ def resting_poses(
     if isinstance(max_poses, bool) or not isinstance(max_poses, int) or max_poses < 1:
         raise ValueError(f"max_poses: expected a positive integer, got {max_poses!r}")
     if merge_tolerance is not None and not (np.isfinite(merge_tolerance) and merge_tolerance > 0):
-        raise ValueError(f"merge_tolerance: expected a positive distance in metres or None, got {merge_tolerance!r}")
+        raise ValueError(
+            f"merge_tolerance: expected a positive distance in metres or None, got {merge_tolerance!r}"
+        )
     transforms, probs = _stable_poses(mesh)
     if len(transforms) == 0:
         return place_on_table(mesh, np.eye(4))[None], np.ones(1)
