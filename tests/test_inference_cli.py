@@ -69,7 +69,7 @@ def test_predict_npz_with_robot_frame(files, tmp_path, capsys) -> None:
     out = tmp_path / "out"
     rc, stdout, err = _run(["predict", str(files["npz"]), "--segment-id", "1", "--camera-to-robot",
                             str(files["T"]), "--checkpoint", str(files["ckpt"]), "--out", str(out),
-                            "--max-grasps", "5", "--top", "3"], capsys)
+                            "--max-grasps", "5", "--top", "3", "--no-collision"], capsys)
     assert rc == 0, err
     assert "rank" in stdout and "wrote" in stdout and err == ""
     doc = json.loads((out / "grasps.json").read_text())
@@ -89,9 +89,10 @@ def test_predict_npz_with_robot_frame(files, tmp_path, capsys) -> None:
 
 def test_predict_depth_png_with_pictures_untrained(files, tmp_path, capsys) -> None:
     out = tmp_path / "png_out"
-    rc, stdout, err = _run(["predict", str(files["png"]), "--intrinsics", str(files["K"]), "--mask",
-                            str(files["mask"]), "--allow-untrained", "--out", str(out), "--max-grasps", "4",
-                            "--png", "--html", "--quiet"], capsys)
+    rc, stdout, err = _run(["predict", str(files["png"]), "--depth-scale", "0.001", "--intrinsics",
+                            str(files["K"]), "--mask", str(files["mask"]), "--allow-untrained", "--out",
+                            str(out), "--max-grasps", "4", "--png", "--html", "--quiet", "--no-collision"],
+                           capsys)
     assert rc == 0, err
     assert "UNTRAINED" in err and "Traceback" not in err
     listed = stdout.split()
@@ -113,10 +114,24 @@ def test_predict_ten_million_point_cloud_is_downsampled(tmp_path, capsys) -> Non
     np.save(tmp_path / "big.npy", pts)
     del pts
     rc, _, err = _run(["predict", str(tmp_path / "big.npy"), "--allow-untrained", "--out",
-                       str(tmp_path / "o"), "--max-grasps", "3", "--quiet"], capsys)
+                       str(tmp_path / "o"), "--max-grasps", "3", "--quiet", "--no-collision"], capsys)
     assert rc == 0, err
     doc = json.loads((tmp_path / "o" / "grasps.json").read_text())
     assert len(doc["grasps"]) == 3 and doc["metadata"]["n_input_points"] == n
+
+
+def test_predict_filters_collisions_by_default(files, tmp_path, capsys) -> None:
+    # random weights: nearly every grasp of a random network hits the box or the table
+    argv = ["predict", str(files["npz"]), "--segment-id", "1", "--checkpoint", str(files["ckpt"]),
+            "--max-grasps", "50", "--quiet"]
+    runs = {}
+    for name, extra in (("default", []), ("off", ["--no-collision"])):
+        rc, _, err = _run([*argv, "--out", str(tmp_path / name), *extra], capsys)
+        assert rc == 0, err
+        runs[name] = json.loads((tmp_path / name / "grasps.json").read_text())
+    assert runs["default"]["metadata"]["config"]["collision"] is True
+    assert runs["off"]["metadata"]["config"]["collision"] is False
+    assert len(runs["default"]["grasps"]) < len(runs["off"]["grasps"]) == 50
 
 
 def test_demo_untrained_and_refusal(tmp_path, capsys) -> None:
@@ -165,21 +180,43 @@ def _bad_inputs(files: dict[str, Path], tmp: Path) -> list[tuple[str, list[str],
     np.save(tmp / "scene_dict.npy", {"depth": depth, "K": K, "segmap": s["segmap"]}, allow_pickle=True)
     cloud = tmp / "ok.xyz"
     np.savetxt(cloud, np.random.default_rng(1).random((500, 3)) * 0.1 + [0, 0, 0.8])
+    np.savetxt(tmp / "mm.xyz", (np.random.default_rng(1).random((500, 3)) * 0.1 + [0, 0, 0.8]) * 1000)
+    kk = json.loads(Path(files["K"]).read_text())
+    Kt = np.array([[kk["fx"], 0, kk["cx"]], [0, kk["fy"], kk["cy"]], [0, 0, 1.0]]).T
+    (tmp / "k_transposed.json").write_text(json.dumps({"K": Kt.tolist()}))
+    (tmp / "k_hd.json").write_text(json.dumps({"fx": 900, "fy": 900, "cx": 960, "cy": 540}))
+    # a whole tabletop without a mask: a plane from 0.6 m (image bottom) to 1.7 m (top), 640 x 480
+    v = np.arange(480, dtype=np.float32)[:, None]
+    plane = np.broadcast_to(1.7 - 1.1 * v / 479, (480, 640)).astype(np.float32)
+    np.savez(tmp / "whole_scene.npz", depth=plane,
+             K=np.array([[600.0, 0, 320], [0, 600.0, 240], [0, 0, 1]]))
+    np.savez(tmp / "depth_mm_as_m.npz", depth=depth * 1000.0, K=K, segmap=s["segmap"])
     npz, png, mask, kfile = str(files["npz"]), str(files["png"]), str(files["mask"]), str(files["K"])
+    pngmm = [png, "--depth-scale", "0.001"]  # a 16-bit PNG and its unit
     return [
         ("missing file", [str(tmp / "nope.npz")], "no such file"),
         ("unreadable file", [str(tmp / "garbage.npz")], "unreadable"),
         ("a directory", [str(tmp)], "not a regular file"),
         ("unknown format", [str(tmp / "scene.foo")], "unknown input format"),
         ("K not 3x3 in the file", [str(tmp / "k23.npz")], "3x3"),
-        ("K not 3x3 in intrinsics", [png, "--intrinsics", str(tmp / "k22.json"), "--mask", mask], "3x3"),
-        ("NaN in K", [png, "--intrinsics", str(tmp / "knan.json"), "--mask", mask], "NaN"),
-        ("missing intrinsics", [png, "--mask", mask], "intrinsics"),
-        ("mask and depth shapes differ", [png, "--intrinsics", kfile, "--mask", str(tmp / "mask_small.png")],
-         "shape"),
-        ("empty mask", [png, "--intrinsics", kfile, "--mask", str(tmp / "mask_empty.png")], "empty"),
+        ("K not 3x3 in intrinsics", [*pngmm, "--intrinsics", str(tmp / "k22.json"), "--mask", mask], "3x3"),
+        ("NaN in K", [*pngmm, "--intrinsics", str(tmp / "knan.json"), "--mask", mask], "NaN"),
+        ("missing intrinsics", [*pngmm, "--mask", mask], "intrinsics"),
+        ("16-bit PNG without its unit", [png, "--intrinsics", kfile, "--mask", mask],
+         "--depth-scale: "),
+        ("transposed K", [*pngmm, "--intrinsics", str(tmp / "k_transposed.json"),
+                          "--mask", mask], "transposed K"),
+        ("K of another image size", [*pngmm, "--intrinsics", str(tmp / "k_hd.json"),
+                                     "--mask", mask], "principal point"),
+        ("point cloud in millimetres", [str(tmp / "mm.xyz")], "in millimetres? divide by 1000"),
+        ("depth in millimetres read as metres", [str(tmp / "depth_mm_as_m.npz"), "--segment-id", "1"],
+         "--depth-scale 0.001"),
+        ("whole scene without a mask", [str(tmp / "whole_scene.npz")], "pass --mask"),
+        ("mask and depth shapes differ",
+         [*pngmm, "--intrinsics", kfile, "--mask", str(tmp / "mask_small.png")], "shape"),
+        ("empty mask", [*pngmm, "--intrinsics", kfile, "--mask", str(tmp / "mask_empty.png")], "empty"),
         ("fewer than 64 valid depth points",
-         [png, "--intrinsics", kfile, "--mask", str(tmp / "mask_tiny.png")], "need 64"),
+         [*pngmm, "--intrinsics", kfile, "--mask", str(tmp / "mask_tiny.png")], "need 64"),
         ("all depth invalid", [str(tmp / "nodepth.npz")], "invalid"),
         ("all depth NaN", [str(tmp / "nandepth.npz")], "invalid"),
         ("several segmap labels", [npz], "segment_id"),
@@ -188,7 +225,7 @@ def _bad_inputs(files: dict[str, Path], tmp: Path) -> list[tuple[str, list[str],
         ("fewer than 64 points", [str(tmp / "few.xyz")], "at least 64"),
         ("NaN points", [str(tmp / "nan.xyz")], "NaN"),
         ("inf points", [str(tmp / "inf.pcd")], "inf"),
-        ("missing mask file", [png, "--intrinsics", kfile, "--mask", str(tmp / "nomask.png")],
+        ("missing mask file", [*pngmm, "--intrinsics", kfile, "--mask", str(tmp / "nomask.png")],
          "no such file"),
         ("non-rigid camera-to-robot", [str(cloud), "--camera-to-robot", str(tmp / "T_bad.json")], "rotation"),
         ("NaN camera-to-robot", [str(cloud), "--camera-to-robot", str(tmp / "T_nan.txt")], "NaN"),

@@ -186,7 +186,7 @@ def test_staged_network_run_equals_forward(planner, scene) -> None:
     [
         ({"points": np.zeros((10, 2))}, "points"),
         ({"points": np.full((100, 3), np.nan)}, "NaN"),
-        ({"points": np.zeros((30, 3))}, "at least 64"),
+        ({"points": np.zeros((30, 3)) + np.array([0.0, 0.0, 0.8])}, "at least 64"),
         ({"depth": np.ones((4, 4))}, "K"),
         ({"depth": np.ones((4, 4)), "K": np.eye(2)}, "K"),
         ({"depth": np.ones((4, 4)), "K": np.eye(3), "mask": np.ones((3, 4), bool)}, "mask"),

@@ -110,13 +110,14 @@ def test_depth_png_with_intrinsics_and_mask(tmp_path, fmt):
     else:
         intr = tmp_path / "cam.yml"
         intr.write_text(yaml.safe_dump({"K": K.tolist(), "width": 640, "height": 480}))
-    data = load_input(tmp_path / "depth.png", mask=tmp_path / "mask.png", intrinsics=intr)
+    data = load_input(tmp_path / "depth.png", depth_scale=0.001, mask=tmp_path / "mask.png", intrinsics=intr)
     np.testing.assert_allclose(data.depth, np.where(depth > 0, depth, 0), atol=5e-4)  # mm rounding
     np.testing.assert_array_equal(data.mask, seg == 3)
     np.testing.assert_allclose(data.K, K)
     # a label PNG with segment_id
     Image.fromarray(seg).save(tmp_path / "labels.png")
-    d2 = load_input(tmp_path / "depth.png", mask=tmp_path / "labels.png", segment_id=7, intrinsics=intr)
+    d2 = load_input(tmp_path / "depth.png", depth_scale=0.001, mask=tmp_path / "labels.png", segment_id=7,
+                    intrinsics=intr)
     np.testing.assert_array_equal(d2.mask, seg == 7)
 
 
@@ -124,36 +125,37 @@ def test_depth_png_errors(tmp_path):
     depth, seg, _ = _scene()
     write_depth_png(tmp_path / "depth.png", depth)
     with pytest.raises(ValueError, match="intrinsics"):
-        load_input(tmp_path / "depth.png")
+        load_input(tmp_path / "depth.png", depth_scale=0.001)
     with pytest.raises(ValueError, match="mask"):
-        load_input(tmp_path / "depth.png", mask=(seg == 3)[:-1], intrinsics=K)
+        load_input(tmp_path / "depth.png", depth_scale=0.001, mask=(seg == 3)[:-1], intrinsics=K)
     with pytest.raises(ValueError, match="mask: the mask is empty"):
-        load_input(tmp_path / "depth.png", mask=np.zeros_like(seg), intrinsics=K)
+        load_input(tmp_path / "depth.png", depth_scale=0.001, mask=np.zeros_like(seg), intrinsics=K)
     with pytest.raises(ValueError, match="no valid depth"):
         m = np.zeros(seg.shape, bool)
         m[:5] = True  # rows with invalid depth only
-        load_input(tmp_path / "depth.png", mask=m, intrinsics=K)
+        load_input(tmp_path / "depth.png", depth_scale=0.001, mask=m, intrinsics=K)
     with pytest.raises(ValueError, match="intrinsics"):
-        load_input(tmp_path / "depth.png", intrinsics={"K": K.tolist(), "width": 320, "height": 240})
+        load_input(tmp_path / "depth.png", depth_scale=0.001,
+                   intrinsics={"K": K.tolist(), "width": 320, "height": 240})
     with pytest.raises(ValueError, match="intrinsics: expected a 3x3"):
-        load_input(tmp_path / "depth.png", intrinsics=np.eye(4))
+        load_input(tmp_path / "depth.png", depth_scale=0.001, intrinsics=np.eye(4))
     np.savez(tmp_path / "badK.npz", depth=depth, K=np.eye(2))
     with pytest.raises(ValueError, match=r"badK\.npz: K: expected a 3x3"):
         load_input(tmp_path / "badK.npz")
     with pytest.raises(ValueError, match="NaN"):
-        load_input(tmp_path / "depth.png", intrinsics=np.full((3, 3), np.nan))
+        load_input(tmp_path / "depth.png", depth_scale=0.001, intrinsics=np.full((3, 3), np.nan))
     write_depth_png(tmp_path / "zeros.png", np.zeros((10, 10)))
     with pytest.raises(ValueError, match="invalid"):
-        load_input(tmp_path / "zeros.png", intrinsics=K)
+        load_input(tmp_path / "zeros.png", depth_scale=0.001, intrinsics=K)
     from PIL import Image
 
     Image.fromarray(np.zeros((10, 10, 3), np.uint8)).save(tmp_path / "rgb.png")
     with pytest.raises(ValueError, match="16-bit"):
         load_input(tmp_path / "rgb.png", intrinsics=K)
     with pytest.raises(FileNotFoundError, match="mask"):
-        load_input(tmp_path / "depth.png", mask=tmp_path / "nope.png", intrinsics=K)
+        load_input(tmp_path / "depth.png", depth_scale=0.001, mask=tmp_path / "nope.png", intrinsics=K)
     with pytest.raises(FileNotFoundError, match="intrinsics"):
-        load_input(tmp_path / "depth.png", intrinsics=tmp_path / "nope.json")
+        load_input(tmp_path / "depth.png", depth_scale=0.001, intrinsics=tmp_path / "nope.json")
 
 
 def test_read_intrinsics_variants(tmp_path):

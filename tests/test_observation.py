@@ -91,3 +91,39 @@ def test_units_ranges_and_the_cache() -> None:
 def test_every_planner_implements_the_protocol() -> None:
     assert isinstance(GraspPlanner.random_init(), Planner)
     assert isinstance(AntipodalPlanner(), Planner)
+
+
+def test_wrong_units_transposed_K_and_whole_scenes_are_named() -> None:
+    depth, seg = _depth()
+    mm_depth = (depth * 1000).astype(np.uint16)
+    # integer depth has no unit of its own: it must be stated
+    with pytest.raises(ValueError, match=r"^depth_scale: integer depth \(uint16\) needs its unit"):
+        Observation(depth=mm_depth, K=K, segmap=seg, segment_id=9)
+    assert Observation(depth=depth, K=K).depth_scale == 1.0  # float depth is metres
+    # millimetres read as metres: the object would be 700 m away
+    wrong = Observation(depth=mm_depth.astype(np.float32), K=K, segmap=seg, segment_id=9)
+    with pytest.raises(ValueError, match=r"^depth_scale: the object's median depth is 700 m with "
+                                         r"depth_scale=1 \(expected 0.1-5 m"):
+        wrong.object_points()
+    # ... and a point cloud in millimetres
+    pts = np.random.default_rng(0).random((200, 3)) * 0.05 + [0.0, 0.0, 0.8]
+    assert Observation(points=pts).object_points() is not None
+    with pytest.raises(ValueError, match=r"^points: the object's median depth .* is 8\d\d.\d* m, .* \(in "
+                                         r"millimetres\? divide by 1000\)"):
+        Observation(points=pts * 1000).object_points()
+    # a transposed camera matrix, and one for another image size
+    with pytest.raises(ValueError, match=r"^K: the last row of a camera matrix is \(0, 0, 1\), got .* "
+                                         r"\(a transposed K\?"):
+        Observation(depth=depth, K=K.T, mask=seg == 5)
+    big = K.copy()
+    big[:2, 2] = (960.0, 540.0)  # a 1920 x 1080 camera's K with a 640 x 480 image
+    with pytest.raises(ValueError, match=r"^K: the principal point \(960, 540\) lies outside the 640 x 480"):
+        Observation(depth=depth, K=big, mask=seg == 5)
+    # a whole tabletop with no mask: more than 0.5 m every way
+    v = np.arange(480, dtype=np.float64)[:, None]
+    plane = np.broadcast_to(1.7 - 1.1 * v / 479, (480, 640)).copy()
+    with pytest.raises(ValueError, match=r"^mask: without a mask every valid depth pixel is the object, and "
+                                         r"these span .* pass the target's mask"):
+        Observation(depth=plane, K=K).object_points(z_range=(0.2, 1.8))
+    with pytest.raises(ValueError, match=r"^points: the cloud spans .* a whole scene\?"):
+        Observation(points=Observation(depth=plane, K=K).scene_cloud()).object_points()

@@ -108,6 +108,9 @@ def check_K(K: object, name: str = "K") -> np.ndarray:
         raise ValueError(
             f"{name}: focal lengths K[0,0] and K[1,1] must be positive, got {arr[0, 0]}, {arr[1, 1]}"
         )
+    if not np.allclose(arr[2], (0.0, 0.0, 1.0), atol=1e-9):
+        hint = " (a transposed K? cx, cy belong in the last column)" if np.any(arr[2, :2] != 0) else ""
+        raise ValueError(f"{name}: the last row of a camera matrix is (0, 0, 1), got {arr[2].tolist()}{hint}")
     return arr
 
 

@@ -24,7 +24,19 @@ import numpy as np
 from pcfgrasp.camera import Intrinsics, check_K, depth_to_points
 from pcfgrasp.validation import check_cloud, check_number, check_rigid
 
-__all__ = ["Observation"]
+__all__ = ["DEPTH_RANGE", "MAX_OBJECT_SIZE", "Observation"]
+
+#: A target's median distance from the camera must lie in this range (metres): outside it, the units are
+#: almost surely wrong (millimetres read as metres puts a tabletop object 500-1000 m away).
+DEPTH_RANGE: tuple[float, float] = (0.1, 5.0)
+#: An "object" larger than this (metres) along all three axes is a whole scene (robust 2-98 % extents).
+MAX_OBJECT_SIZE: float = 0.5
+
+
+def _robust_extent(points: np.ndarray) -> np.ndarray:
+    """(3,) 2nd-98th percentile extents of an (N, 3) cloud (a few stray points do not count)."""
+    lo, hi = np.percentile(np.asarray(points, dtype=np.float64), [2.0, 98.0], axis=0)
+    return hi - lo
 
 
 @dataclass(frozen=True, eq=False)
@@ -42,8 +54,10 @@ class Observation:
         segmap: (H, W) integer segmentation labels (instead of ``mask``); the target is ``segment_id``,
             which may be left out when the map has a single non-zero label.
         segment_id: the target's label in ``segmap``.
-        depth_scale: factor from depth units to metres (1.0: ``depth`` is in metres; 0.001 for
-            millimetres).
+        depth_scale: factor from depth units to metres (0.001 for millimetres). ``None`` (the default)
+            takes float depth as metres and refuses integer depth: a uint16 image has no unit of its own
+            (millimetres for most RGB-D cameras, 0.1 mm or 0.25 mm on some), so it must be stated; the
+            file readers apply the same rule.
         T_robot_camera: (4, 4) camera pose in the robot base frame (float64), or ``None``.
         scene_points: (P, 3) float64 camera-frame scene cloud for collision checks, or ``None`` (the
             planners then use every valid depth pixel, or the object points for point input).
@@ -60,7 +74,7 @@ class Observation:
     mask: np.ndarray | None = None
     segmap: np.ndarray | None = None
     segment_id: int | None = None
-    depth_scale: float = 1.0
+    depth_scale: float | None = None
     T_robot_camera: np.ndarray | None = None
     scene_points: np.ndarray | None = None
     rgb: np.ndarray | None = None
@@ -85,6 +99,14 @@ class Observation:
             put(self, "points", arr)
         else:
             self._check_image()
+        if self.depth_scale is None:
+            if self.depth is not None and np.asarray(self.depth).dtype.kind in "iub":
+                raise ValueError(
+                    f"depth_scale: integer depth ({np.asarray(self.depth).dtype}) needs its unit: pass "
+                    "depth_scale in metres per unit (0.001 for millimetres, the exact value is the camera's "
+                    "depth scale); float depth is taken as metres"
+                )
+            put(self, "depth_scale", 1.0)
         put(self, "depth_scale", check_number(self.depth_scale, "depth_scale", 0.0, what="a positive number",
                                               open_lo=True))
         if self.T_robot_camera is not None:
@@ -105,6 +127,12 @@ class Observation:
         d = np.asarray(self.depth)
         if d.ndim != 2 or d.dtype.kind not in "fiub":
             raise ValueError(f"depth: expected an (H, W) numeric image, got shape {d.shape} dtype {d.dtype}")
+        cx, cy = float(self.K[0, 2]), float(self.K[1, 2])
+        if not (0 <= cx <= d.shape[1] and 0 <= cy <= d.shape[0]):
+            raise ValueError(
+                f"K: the principal point ({cx:g}, {cy:g}) lies outside the {d.shape[1]} x {d.shape[0]} depth "
+                "image; is K for this image size (and not transposed)?"
+            )
         put(self, "depth", d)
         if self.mask is not None and self.segmap is not None:
             raise ValueError("mask: give either mask or segmap + segment_id, not both")
@@ -169,19 +197,69 @@ class Observation:
             ValueError: fewer than ``min_points`` valid object pixels (depth input), an empty mask, ...
         """
         if self.points is not None:
+            if "plausible" not in self._cache:
+                self._check_points(self.points)
+                self._cache["plausible"] = True
             return self.points
         key = ("object", None if z_range is None else tuple(z_range), int(min_points))
         if key not in self._cache:
             assert self.depth is not None and self.K is not None
-            pts = depth_to_points(self.depth, self.K, mask=self.target_mask(), z_range=z_range,
+            target = self.target_mask()
+            self._check_depth_scale(target)
+            pts = depth_to_points(self.depth, self.K, mask=target, z_range=z_range,
                                   depth_scale=self.depth_scale)
             if len(pts) < min_points:
                 raise ValueError(
                     f"depth: only {len(pts)} valid object points (need {min_points}); check the mask, the "
                     f"depth units (depth_scale={self.depth_scale}) and z_range={z_range}"
                 )
+            if target is None:
+                span = _robust_extent(pts)
+                if np.all(span > MAX_OBJECT_SIZE):
+                    raise ValueError(
+                        "mask: without a mask every valid depth pixel is the object, and these span "
+                        f"{span[0]:.2f} x {span[1]:.2f} x {span[2]:.2f} m (more than {MAX_OBJECT_SIZE} m "
+                        "every way: a whole scene); pass the target's mask (or segmap + segment_id)"
+                    )
             self._cache[key] = pts
         return self._cache[key]
+
+    # -- plausibility: the checks that catch wrong units and whole scenes passed as one object
+
+    def _check_depth_scale(self, target: np.ndarray | None) -> None:
+        assert self.depth is not None
+        d = self.depth if target is None else self.depth[target]
+        z = d[np.isfinite(d) & (d > 0)] if d.dtype.kind == "f" else d[d > 0]
+        if len(z) == 0:
+            return  # "no valid points" is reported by the caller, with its counts
+        med = float(np.median(z)) * float(self.depth_scale)
+        if not DEPTH_RANGE[0] <= med <= DEPTH_RANGE[1]:
+            raise ValueError(
+                f"depth_scale: the object's median depth is {med:.4g} m with "
+                f"depth_scale={self.depth_scale:g} (expected {DEPTH_RANGE[0]:g}-{DEPTH_RANGE[1]:g} m from "
+                "the camera); depth in millimetres needs depth_scale=0.001, depth in metres depth_scale=1"
+            )
+
+    @staticmethod
+    def _check_points(points: np.ndarray) -> None:
+        pts = points[np.all(np.isfinite(points), axis=1)] if points.dtype.kind == "f" else points
+        if len(pts) == 0:
+            return  # reported by the planners' own checks (NaN / inf, too few points)
+        med = float(np.median(pts[:, 2]))
+        if not DEPTH_RANGE[0] <= med <= DEPTH_RANGE[1]:
+            hint = " (in millimetres? divide by 1000)" if med > DEPTH_RANGE[1] else ""
+            raise ValueError(
+                f"points: the object's median depth (z, camera frame) is {med:.4g} m, expected "
+                f"{DEPTH_RANGE[0]:g}-{DEPTH_RANGE[1]:g} m in front of the camera{hint}; points must be "
+                "metres in the camera frame (x right, y down, z forward)"
+            )
+        span = _robust_extent(pts)
+        if np.all(span > MAX_OBJECT_SIZE):
+            raise ValueError(
+                f"points: the cloud spans {span[0]:.2f} x {span[1]:.2f} x {span[2]:.2f} m (more than "
+                f"{MAX_OBJECT_SIZE} m every way: a whole scene?); pass one object's points, or depth + K "
+                "with the target's mask"
+            )
 
     def scene_cloud(self, z_range: tuple[float, float] | None = None) -> np.ndarray | None:
         """(P, 3) camera-frame collision scene: ``scene_points`` if given, else every valid depth pixel in

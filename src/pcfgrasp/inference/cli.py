@@ -46,6 +46,11 @@ _QUAT_KEYS = ("quaternion_xyzw", "quaternion", "orientation", "q")
 _API_TO_FLAG: tuple[tuple[str, str], ...] = (
     ("pass drop_nonfinite=True", "pass --drop-nonfinite"),
     ("pass segment_id", "pass --segment-id"),
+    ("pass depth_scale", "pass --depth-scale"),
+    ("depth_scale=0.001", "--depth-scale 0.001"),
+    ("depth_scale=1", "--depth-scale 1"),
+    ("depth_scale:", "--depth-scale:"),
+    ("pass the target's mask (or segmap + segment_id)", "pass --mask (or a segmap with --segment-id)"),
 )
 
 
@@ -208,12 +213,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "predict",
         help="plan grasps for one object (depth + K + mask, a .npz/.npy, or a point cloud)",
         description="Plan grasps for one object. INPUT: a Contact-GraspNet style .npz/.npy (depth, K, "
-                    "segmap, rgb), a 16-bit depth PNG in mm with --intrinsics and --mask, or an object point "
-                    "cloud (.ply, .pcd, .xyz, .txt, .npy; camera frame, metres). Writes NAME.json, NAME.npz, "
-                    "NAME_graspnet.npy and NAME_cloud.npz to --out.",
+                    "segmap, rgb), a 16-bit depth PNG with --depth-scale (0.001 for mm), --intrinsics and "
+                    "--mask, or an object point cloud (.ply, .pcd, .xyz, .txt, .npy; camera frame, metres). "
+                    "Writes NAME.json, NAME.npz, NAME_graspnet.npy and NAME_cloud.npz to --out.",
     )
     p.add_argument("input", metavar="INPUT",
-                   help=".npz/.npy (Contact-GraspNet keys), a depth PNG (mm) or a .ply/.pcd/.xyz/.npy cloud")
+                   help=".npz/.npy (Contact-GraspNet keys), a 16-bit depth PNG or a .ply/.pcd/.xyz/.npy "
+                        "cloud")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
     p.add_argument("--mask", default=None, metavar="PATH",
                    help="object mask (PNG or .npy, non-zero = object)")
@@ -222,16 +228,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--intrinsics", default=None, metavar="PATH",
                    help="camera intrinsics JSON/YAML (fx fy cx cy, or K); required for a depth PNG")
     p.add_argument("--depth-scale", type=float, default=None, metavar="S",
-                   help="depth units to metres (default 0.001 for integer/PNG depth, 1 for float depth)")
+                   help="metres per depth unit, required for integer depth (a PNG, uint16 arrays): 0.001 "
+                        "for millimetres; float depth defaults to metres")
     p.add_argument("--camera-to-robot", default=None, metavar="PATH",
                    help="camera pose in the robot base frame (4x4 .npy/.txt, or JSON/YAML)")
     p.add_argument("--z-range", type=float, nargs=2, default=(0.2, 1.8), metavar=("MIN", "MAX"),
                    help="depth window in metres (default 0.2 1.8)")
     p.add_argument("--drop-nonfinite", action="store_true",
                    help="drop NaN/inf points of a point cloud instead of failing")
-    p.add_argument("--collision", action="store_true",
-                   help="reject grasps that collide with the scene (all valid depth pixels; the object "
-                        "points for point-cloud input)")
+    p.add_argument("--collision", dest="collision", action="store_true", default=True,
+                   help="reject grasps that collide with the scene: every valid depth pixel (the object "
+                        "points for point-cloud input); the default")
+    p.add_argument("--no-collision", dest="collision", action="store_false",
+                   help="skip the collision filter (grasps may then pass through the table or the object)")
     p.add_argument("--name", default="grasps", help="output file stem (default 'grasps')")
     p.add_argument("--png", action="store_true", help="also write NAME.png")
     p.add_argument("--html", action="store_true", help="also write NAME.html (interactive 3-D view)")
@@ -288,8 +297,7 @@ def _predict(args: argparse.Namespace) -> int:
             n = len(data.points)  # type: ignore[arg-type]
             if n < pre.min_points:
                 raise InputError(f"{data.source}: expected at least {pre.min_points} valid points, got {n}")
-        else:
-            data.object_points(pre.z_range, pre.min_points)
+        data.object_points(pre.z_range, pre.min_points)  # + the unit and whole-scene checks
         planner = load_planner(args.weights, args.checkpoint, args.allow_untrained, config, args.device)
         result = planner.plan(data)
     except (ValueError, OSError) as exc:
@@ -299,7 +307,10 @@ def _predict(args: argparse.Namespace) -> int:
         if message == str(exc):
             raise
         raise (FileNotFoundError if isinstance(exc, FileNotFoundError) else InputError)(message) from None
-    meta = {"input": str(data.source), "kind": data.kind, "untrained": not planner.trained}
+    import dataclasses
+
+    meta = {"input": str(data.source), "kind": data.kind, "untrained": not planner.trained,
+            "config": dataclasses.asdict(planner.config)}  # the planner settings behind these grasps
     files = result.save(args.out, name=args.name, metadata=meta)
     if args.png or args.html:
         from pcfgrasp.visualization import display_transform, save_html, save_png

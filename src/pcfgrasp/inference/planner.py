@@ -346,6 +346,7 @@ class GraspPlanner:
         T_robot_camera: np.ndarray | None = None,
         scene_points: np.ndarray | None = None,
         max_grasps: int | None = None,
+        depth_scale: float | None = None,
     ) -> PlanResult:
         """Plan grasps on one object.
 
@@ -359,8 +360,7 @@ class GraspPlanner:
                 captured from (N >= 64; any size: huge clouds are randomly subsampled first).
                 ``z_range`` applies to depth input only; a given cloud is used as it is (outlier
                 removal, FPS, centring).
-            depth: (H, W) depth image, metres times ``1 / config.preprocess.depth_scale``; 0 / NaN / inf
-                invalid.
+            depth: (H, W) depth image, metres times ``1 / depth_scale``; 0 / NaN / inf invalid.
             K: (3, 3) camera matrix (or :class:`~pcfgrasp.camera.Intrinsics`).
             mask: (H, W) boolean mask of the target object (``None``: every valid pixel).
             segmap: (H, W) integer segmentation labels, with ``segment_id`` the target's label (optional
@@ -371,6 +371,9 @@ class GraspPlanner:
             scene_points: (P, 3) camera-frame scene cloud for the collision filter (default: every valid
                 depth pixel for depth input, the object points for point-cloud input).
             max_grasps: overrides ``config.max_grasps`` for this call.
+            depth_scale: metres per depth unit (0.001 for millimetres); default
+                ``config.preprocess.depth_scale``, and where that is ``None`` too, float depth is metres and
+                integer depth is refused (its unit must be stated).
 
         Returns:
             A :class:`~pcfgrasp.inference.result.PlanResult`, best grasp first.
@@ -380,7 +383,7 @@ class GraspPlanner:
                 points, an empty mask, no valid depth, fewer than 64 valid points, a non-rigid transform.
         """
         k = self.config.max_grasps if max_grasps is None else check_int(max_grasps, "max_grasps")
-        keywords = (depth, K, mask, segmap, segment_id, T_robot_camera, scene_points)
+        keywords = (depth, K, mask, segmap, segment_id, T_robot_camera, scene_points, depth_scale)
         if isinstance(observation, Observation):
             if any(v is not None for v in keywords):
                 raise ValueError("observation: give an Observation or the keyword inputs, not both")
@@ -388,9 +391,10 @@ class GraspPlanner:
         else:
             if T_robot_camera is not None:
                 check_rigid(T_robot_camera, "T_robot_camera")  # named before the input checks
+            scale = self.config.preprocess.depth_scale if depth_scale is None else depth_scale
             obs = Observation(points=observation, depth=depth, K=K, mask=mask, segmap=segmap,
-                              segment_id=segment_id, depth_scale=self.config.preprocess.depth_scale,
-                              T_robot_camera=T_robot_camera, scene_points=scene_points)
+                              segment_id=segment_id, depth_scale=scale, T_robot_camera=T_robot_camera,
+                              scene_points=scene_points)
         return self._plan(obs, k)
 
     def _plan(self, obs: Observation, k: int) -> PlanResult:
@@ -403,8 +407,7 @@ class GraspPlanner:
         timings: dict[str, float] = {}
         t_start = time.perf_counter()
         pre = cfg.preprocess
-        obj = obs.object_points(pre.z_range, pre.min_points) if obs.kind == "depth" else obs.points
-        assert obj is not None
+        obj = obs.object_points(pre.z_range, pre.min_points)
         scene = obs.scene_cloud(pre.z_range) if (cfg.collision or obs.scene_points is not None) else None
         t_in = time.perf_counter()
         timings["input"] = (t_in - t_start) * 1e3

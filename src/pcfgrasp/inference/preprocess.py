@@ -38,7 +38,9 @@ class PreprocessConfig:
     Attributes:
         z_range: (z_min, z_max) depth window in metres for back-projection, or ``None`` for none. Default
             (0.2, 1.8) as Contact-GraspNet and the authors' robot code.
-        depth_scale: factor from depth-image units to metres (1.0 for metres, 0.001 for millimetres).
+        depth_scale: factor from depth-image units to metres (1.0 for metres, 0.001 for millimetres);
+            ``None`` (default): float depth is metres and integer depth must say its unit
+            (:class:`~pcfgrasp.observation.Observation`).
         n_points: points sampled by FPS for the network (1024).
         max_points: clouds with more points are first reduced to a uniformly random subset of this size
             (cheap, O(N)), so that e.g. a 10-million-point input needs neither a huge KD-tree nor a huge FPS.
@@ -67,7 +69,7 @@ class PreprocessConfig:
     """
 
     z_range: tuple[float, float] | None = (0.2, 1.8)
-    depth_scale: float = 1.0
+    depth_scale: float | None = None
     n_points: int = 1024
     max_points: int = 50_000
     outlier_radius: float | None = 0.01
@@ -87,7 +89,8 @@ class PreprocessConfig:
             if not (math.isfinite(lo) and math.isfinite(hi)) or lo < 0 or lo >= hi:
                 raise ValueError(f"z_range: expected 0 <= z_min < z_max (metres), got {self.z_range!r}")
             object.__setattr__(self, "z_range", (lo, hi))
-        _positive(self.depth_scale, "depth_scale")
+        if self.depth_scale is not None:
+            _positive(self.depth_scale, "depth_scale")
         check_int(self.n_points, "n_points")
         check_int(self.max_points, "max_points")
         check_int(self.min_points, "min_points")

@@ -14,7 +14,7 @@ Inputs (:func:`load_input`, returning an :class:`~pcfgrasp.observation.Observati
   always read without pickle. An empty, truncated or corrupt ``.npz`` / ``.npy`` (or one that is not
   NumPy data at all) raises :class:`~pcfgrasp.errors.InputError` "<file>: unreadable file: not a
   readable NumPy .npz archive (reason)" / "... .npy file (reason)".
-- a depth PNG (single channel, 16-bit, millimetres; ``depth_scale`` 0.001 by default) with
+- a depth PNG (single channel, 16-bit; its unit must be given: ``depth_scale=0.001`` for millimetres) with
   ``intrinsics`` (a JSON/YAML file, dict, (3, 3) matrix or :class:`~pcfgrasp.camera.Intrinsics`) and a
   mask (PNG or array: non-zero = object, or ``== segment_id``).
 - a point cloud: ``.ply`` (read with trimesh), ``.pcd`` (own reader: ASCII and binary, fields x y z),
@@ -583,7 +583,13 @@ def _depth_metres(depth: np.ndarray, depth_scale: float | None, where: str) -> n
             f"{where}: expected an (H, W) numeric depth image, got shape {d.shape} dtype {d.dtype}"
         )
     if depth_scale is None:
-        depth_scale = 1.0 if d.dtype.kind == "f" else 0.001
+        if d.dtype.kind != "f":
+            raise ValueError(
+                f"depth_scale: {where} is integer ({d.dtype}) and has no unit of its own: pass "
+                "depth_scale in metres per unit (0.001 for millimetres; a RealSense reports its own depth "
+                "scale); float depth is taken as metres"
+            )
+        depth_scale = 1.0
     if not math.isfinite(depth_scale) or depth_scale <= 0:
         raise ValueError(f"depth_scale: expected a positive number, got {depth_scale}")
     z = d.astype(np.float32) * np.float32(depth_scale)
@@ -615,7 +621,9 @@ def load_input(
         segment_id: the target's label in the segmap / label mask.
         intrinsics: camera intrinsics; required for a depth PNG or a depth ``.npy`` array, and overrides
             the file's ``K`` otherwise.
-        depth_scale: depth units to metres; default 1.0 for float depth, 0.001 for integer (mm) depth.
+        depth_scale: metres per depth unit (0.001 for millimetres); ``None``: float depth is metres,
+            integer depth (a PNG, a uint16 array) is refused, as :class:`~pcfgrasp.observation.Observation`
+            refuses it: an integer image has no unit of its own.
         allow_pickle: allow unpickling a ``.npy`` dict (see the module docstring's security note).
         drop_nonfinite: drop NaN/inf points of point clouds instead of raising.
         max_points: point-cloud inputs with more finite points are reduced to a seeded, uniformly random
@@ -685,12 +693,10 @@ def load_input(
         img = read_image(p)
         if img.ndim != 2 or img.dtype not in (np.uint16, np.int32, np.uint32):
             raise InputError(
-                f"{p}: expected a single-channel 16-bit depth PNG in millimetres, got shape {img.shape} "
+                f"{p}: expected a single-channel 16-bit depth PNG, got shape {img.shape} "
                 f"dtype {img.dtype}"
             )
         data = {"depth": img}
-        if depth_scale is None:
-            depth_scale = 0.001
     else:
         raise InputError(
             f"{p}: unknown input format {ext!r} (expected .npz, .npy, a depth .png, .ply, .pcd, .xyz, .txt)"
