@@ -6,7 +6,7 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from pcfgrasp.geometry import make_transform, random_rotation
-from pcfgrasp.gripper import CONTROL_POINTS, PANDA, SYMMETRIC_CONTROL_POINTS
+from pcfgrasp.gripper import CONTROL_POINTS, PANDA, SYMMETRIC_CONTROL_POINTS, T_GRIPPER_HAND
 
 
 def test_dimensions() -> None:
@@ -55,3 +55,52 @@ def test_visual_mesh_and_bad_opening() -> None:
         PANDA.mesh(0.1)
     with pytest.raises(ValueError, match="kind"):
         PANDA.mesh(0.05, kind="fancy")
+
+
+def test_hand_and_tcp_frames_match_the_panda_urdf_forward_kinematics() -> None:
+    import pybullet as pb
+
+    from pcfgrasp.gripper import gripper_poses_from_tcp, hand_poses, panda_urdf_path, tcp_poses
+
+    cid = pb.connect(pb.DIRECT)
+    try:
+        robot = pb.loadURDF(panda_urdf_path(), useFixedBase=True, physicsClientId=cid)
+        links = {pb.getJointInfo(robot, j, physicsClientId=cid)[12].decode(): j
+                 for j in range(pb.getNumJoints(robot, physicsClientId=cid))}
+        joints = {pb.getJointInfo(robot, j, physicsClientId=cid)[1].decode(): j
+                  for j in range(pb.getNumJoints(robot, physicsClientId=cid))}
+        rng = np.random.default_rng(0)
+
+        def link_pose(name: str) -> np.ndarray:
+            s = pb.getLinkState(robot, links[name], computeForwardKinematics=True, physicsClientId=cid)
+            T = np.eye(4)
+            T[:3, :3] = np.asarray(pb.getMatrixFromQuaternion(s[5])).reshape(3, 3)
+            T[:3, 3] = s[4]
+            return T
+
+        for _ in range(5):
+            for k in range(1, 8):
+                pb.resetJointState(robot, joints[f"panda_joint{k}"], rng.uniform(-1.5, 1.5),
+                                   physicsClientId=cid)
+            half = rng.uniform(0.0, 0.04)  # each finger's travel: the opening is twice it
+            for k in (1, 2):
+                pb.resetJointState(robot, joints[f"panda_finger_joint{k}"], half, physicsClientId=cid)
+            T_hand = link_pose("panda_hand")
+            gripper = T_hand @ np.linalg.inv(T_GRIPPER_HAND)  # what the planner would have returned
+            assert np.allclose(hand_poses(gripper), T_hand, atol=1e-12)
+            tcp = tcp_poses(gripper)
+            left, right = link_pose("panda_leftfinger")[:3, 3], link_pose("panda_rightfinger")[:3, 3]
+            # the fingers move along the gripper frame's x axis (the TCP's y), symmetric about the TCP axis
+            assert np.allclose(left - right, 2 * half * gripper[:3, 0], atol=1e-6) or np.allclose(
+                right - left, 2 * half * gripper[:3, 0], atol=1e-6)
+            assert np.isclose(abs(tcp[:3, 1] @ gripper[:3, 0]), 1.0, atol=1e-12)  # hand y = -gripper x
+            mid = (left + right) / 2  # on the hand's axis, where the finger joints sit (0.0584 m)
+            assert np.allclose(tcp[:3, 3] - mid, (PANDA.gripper_depth - 0.0584) * T_hand[:3, 2], atol=1e-6)
+            # the URDF's own grasp target (0.105 m along the hand's z) is 1.6 mm beyond Franka's 0.1034 m TCP
+            target = link_pose("panda_grasptarget")[:3, 3]
+            assert np.allclose(target - tcp[:3, 3], (0.105 - PANDA.gripper_depth) * T_hand[:3, 2], atol=1e-6)
+            assert np.allclose(gripper_poses_from_tcp(tcp), gripper, atol=1e-12)
+    finally:
+        pb.disconnect(cid)
+    with pytest.raises(ValueError, match=r"^poses: expected shape"):
+        tcp_poses(np.eye(3))

@@ -170,3 +170,63 @@ class PandaGripper:
 
 #: The default Panda hand.
 PANDA = PandaGripper()
+
+
+# ------------------------------------------------------------------------ frames a Panda controller uses
+
+
+def _as_poses(poses: object, name: str) -> np.ndarray:
+    arr = np.asarray(poses, dtype=np.float64)
+    if arr.shape[-2:] != (4, 4):
+        raise ValueError(f"{name}: expected shape (4, 4) or (N, 4, 4), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name}: contains NaN or inf")
+    return arr
+
+
+def hand_poses(poses: object) -> np.ndarray:
+    """Franka's ``panda_hand`` frame for gripper poses: ``T_F_hand = T_F_gripper @ T_GRIPPER_HAND``.
+
+    The ``panda_hand`` link (Franka's URDF and ``pybullet_data``'s) has the same origin as the gripper frame
+    (the flange side of the hand) and is turned +90 degrees about the approach axis z: its fingers move
+    along its y axis, the gripper frame's fingers along x. Controllers that take a flange or hand target
+    (MoveIt's ``panda_hand`` end effector, ``franky``/``panda-py`` with the default end-effector frame unset)
+    want this pose.
+
+    Args:
+        poses: (4, 4) or (N, 4, 4) gripper poses in a frame F (e.g. the robot base), metres.
+
+    Returns:
+        The ``panda_hand`` poses in F, same shape.
+    """
+    return _as_poses(poses, "poses") @ T_GRIPPER_HAND
+
+
+def tcp_poses(poses: object, gripper: PandaGripper | None = None) -> np.ndarray:
+    """Franka's tool centre point (``panda_hand_tcp``) for gripper poses: the ``panda_hand`` frame moved
+    ``gripper_depth`` (0.1034 m) along its z, i.e. the point midway between the finger-pad centres.
+
+    This is the end-effector frame a controller configured with Franka's default hand TCP (Desk's
+    "Franka Hand" end effector, libfranka's ``NE_T_EE`` with 0.1034 m) moves to the target. The grasp is
+    made when the TCP reaches this pose with the fingers open, then the fingers close along the TCP's y
+    axis.
+
+    Args:
+        poses: (4, 4) or (N, 4, 4) gripper poses in a frame F, metres.
+        gripper: the hand (default :data:`PANDA`).
+
+    Returns:
+        The TCP poses in F, same shape (orientation of ``panda_hand``).
+    """
+    g = PANDA if gripper is None else gripper
+    T_hand_tcp = np.eye(4)
+    T_hand_tcp[2, 3] = g.gripper_depth
+    return hand_poses(poses) @ T_hand_tcp
+
+
+def gripper_poses_from_tcp(tcp: object, gripper: PandaGripper | None = None) -> np.ndarray:
+    """Inverse of :func:`tcp_poses`: (4, 4) or (N, 4, 4) TCP poses -> gripper poses, same frame."""
+    g = PANDA if gripper is None else gripper
+    T_tcp_hand = np.eye(4)
+    T_tcp_hand[2, 3] = -g.gripper_depth
+    return _as_poses(tcp, "tcp") @ T_tcp_hand @ np.linalg.inv(T_GRIPPER_HAND)
