@@ -255,7 +255,8 @@ def read_intrinsics(
 ) -> tuple[np.ndarray, tuple[int, int] | None]:
     """Camera matrix (and image size, if known) from a file, dict, matrix or :class:`Intrinsics`.
 
-    Accepted: a JSON/YAML file or dict with ``fx fy cx cy`` (optional ``width height``), or a ``K`` /
+    Accepted: a JSON/YAML file or dict with ``fx fy cx cy`` (or pyrealsense2's ``fx fy ppx ppy``;
+    optional ``width height``), or a ``K`` /
     ``camera_matrix`` entry (a 3x3 nested list, 9 numbers, or a ROS-style ``{"data": [...]}``), or a
     (3, 3) array.
 
@@ -299,6 +300,8 @@ def _intrinsics_from_mapping(data: Mapping[str, Any], name: str) -> tuple[np.nda
         if arr.size == 9:
             arr = arr.reshape(3, 3)
         return check_K(arr, f"{name}: K"), size
+    if "ppx" in data and "ppy" in data and "cx" not in data:  # pyrealsense2's rs.intrinsics names
+        data = {**data, "cx": data["ppx"], "cy": data["ppy"]}
     if all(k in data for k in ("fx", "fy", "cx", "cy")):
         try:
             fx, fy, cx, cy = (float(data[k]) for k in ("fx", "fy", "cx", "cy"))
