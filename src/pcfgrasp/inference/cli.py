@@ -4,7 +4,8 @@
 
 - a Contact-GraspNet style ``.npz`` / ``.npy`` (keys ``depth`` in metres, ``K``, ``segmap``, ``rgb``;
   choose the target with ``--segment-id`` when the segmap has several labels, or pass ``--mask``);
-- a 16-bit depth PNG in millimetres with ``--intrinsics`` (JSON/YAML: ``fx fy cx cy`` or ``K``) and
+- a 16-bit depth PNG with ``--depth-scale`` (metres per unit: 0.001 for millimetres), ``--intrinsics``
+  (JSON/YAML: ``fx fy cx cy``, pyrealsense2's ``ppx ppy``, or ``K``) and
   ``--mask`` (a PNG, non-zero = object, or ``== --segment-id``);
 - an object point cloud in the camera frame, metres: ``.ply``, ``.pcd``, ``.xyz`` / ``.txt``, ``.npy``
   (N, 3).
