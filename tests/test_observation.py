@@ -127,3 +127,35 @@ def test_wrong_units_transposed_K_and_whole_scenes_are_named() -> None:
         Observation(depth=plane, K=K).object_points(z_range=(0.2, 1.8))
     with pytest.raises(ValueError, match=r"^points: the cloud spans .* a whole scene\?"):
         Observation(points=Observation(depth=plane, K=K).scene_cloud()).object_points()
+
+
+def test_the_collision_scene_is_cropped_to_what_a_hand_can_touch() -> None:
+    # a 1280 x 720 frame: a tilted table plane and a box-shaped object 5 cm in front of it
+    H, W = 720, 1280
+    K_hd = np.array([[910.0, 0.0, 640.0], [0.0, 910.0, 360.0], [0.0, 0.0, 1.0]])
+    v = np.arange(H, dtype=np.float32)[:, None]
+    depth = np.broadcast_to(1.2 - 0.5 * v / (H - 1), (H, W)).astype(np.float32).copy()
+    mask = np.zeros((H, W), dtype=bool)
+    mask[300:420, 560:700] = True
+    depth[mask] -= 0.05
+    obs = Observation(depth=depth, K=K_hd, mask=mask)
+    obj = obs.object_points((0.2, 1.8))
+    assert np.array_equal(obj, depth_to_points(depth, K_hd, mask, (0.2, 1.8)))  # the bounding-box crop
+    full = obs.scene_cloud((0.2, 1.8))
+    assert len(full) == H * W
+    for r in (0.05, 0.3):
+        crop = obs.scene_cloud((0.2, 1.8), around=obj, radius=r)
+        lo, hi = obj.min(axis=0).astype(np.float64) - r, obj.max(axis=0).astype(np.float64) + r
+        ref = full[np.all((full >= lo) & (full <= hi), axis=1)]  # brute force over the whole frame
+        key = np.lexsort(ref.T)
+        assert len(crop) == len(ref) and np.array_equal(crop[np.lexsort(crop.T)], ref[key])
+    grid = obs.scene_cloud((0.2, 1.8), around=obj, radius=0.3, max_points=20_000)
+    assert 20_000 <= len(grid) < len(crop)
+    # the grid's points are scene points (a subset of the full back-projection)
+    on = {tuple(p) for p in ref[:, :].round(6).tolist()}
+    assert all(tuple(p) in on for p in grid.round(6).tolist()[:500])
+    given = Observation(points=obj, scene_points=full)
+    assert len(given.scene_cloud(around=obj, radius=0.05)) == len(
+        obs.scene_cloud((0.2, 1.8), around=obj, radius=0.05))
+    with pytest.raises(ValueError, match=r"^radius:"):
+        obs.scene_cloud(around=obj)

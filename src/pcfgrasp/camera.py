@@ -151,15 +151,23 @@ def depth_to_points(
         raise ValueError(f"depth: expected a numeric image, got dtype {depth.dtype}")
     if not np.isfinite(depth_scale) or depth_scale <= 0:
         raise ValueError(f"depth_scale: expected a positive number, got {depth_scale}")
-    z = depth.astype(np.float64) * float(depth_scale)
-    valid = np.isfinite(z) & (z > 0)
+    u0 = v0 = 0
     if mask is not None:
         mask = np.asarray(mask)
         if mask.shape != depth.shape:
             raise ValueError(f"mask: expected the depth image's shape {depth.shape}, got {mask.shape}")
-        valid &= mask.astype(bool)
-        if not mask.any():
+        mask = mask.astype(bool, copy=False)
+        rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+        if rows.size == 0:
             raise ValueError("mask: the mask is empty (no pixel selected)")
+        # only the mask's bounding box is back-projected (a small object in a 1280 x 720 frame: ~1 %)
+        v0, u0 = int(rows[0]), int(cols[0])
+        depth = depth[v0 : rows[-1] + 1, u0 : cols[-1] + 1]
+        mask = mask[v0 : rows[-1] + 1, u0 : cols[-1] + 1]
+    z = depth.astype(np.float64) * float(depth_scale)
+    valid = np.isfinite(z) & (z > 0)
+    if mask is not None:
+        valid &= mask
     if z_range is not None:
         lo, hi = (float(v) for v in z_range)
         if not (np.isfinite(lo) and np.isfinite(hi)) or lo >= hi or hi <= 0:
@@ -169,6 +177,7 @@ def depth_to_points(
     if u.size == 0:
         raise ValueError("depth: no valid depth value left (all 0, NaN, inf, masked out or outside z_range)")
     zz = z[v, u]
+    u, v = u + u0, v + v0
     pts = np.stack([(u - Km[0, 2]) * zz / Km[0, 0], (v - Km[1, 2]) * zz / Km[1, 1], zz], axis=1)
     pts = pts.astype(np.float32)
     if return_pixels:

@@ -261,16 +261,96 @@ class Observation:
                 "with the target's mask"
             )
 
-    def scene_cloud(self, z_range: tuple[float, float] | None = None) -> np.ndarray | None:
+    def scene_cloud(
+        self,
+        z_range: tuple[float, float] | None = None,
+        around: np.ndarray | None = None,
+        radius: float | None = None,
+        max_points: int | None = None,
+    ) -> np.ndarray | None:
         """(P, 3) camera-frame collision scene: ``scene_points`` if given, else every valid depth pixel in
-        ``z_range`` (float32), else ``None`` (point input without a scene)."""
+        ``z_range`` (float32), else ``None`` (point input without a scene).
+
+        Args:
+            z_range: depth window in metres (depth input).
+            around: (N, 3) points (e.g. the object's) ...
+            radius: ... with only the scene within ``radius`` metres of their axis-aligned bounding box
+                kept (what a hand grasping them can touch). For depth input only the image window that box
+                can project into is back-projected: on a 1280 x 720 frame a tabletop object's window is a
+                small part of the image.
+            max_points: for depth input, back-project only every ``s``-th pixel row and column, with ``s``
+                the largest stride that leaves at least twice this many pixels in the window (a regular
+                grid: the planners' collision filter reduces the scene to a random subset of
+                ``collision_max_points`` anyway, and a grid is the cheaper and more even way there).
+        """
+        box = None
+        if around is not None:
+            if radius is None:
+                raise ValueError("radius: needed with around")
+            pts = np.asarray(around, dtype=np.float64)
+            box = (pts.min(axis=0) - float(radius), pts.max(axis=0) + float(radius))
         if self.scene_points is not None:
-            return self.scene_points
+            scene = self.scene_points
+            if box is None:
+                return scene
+            return scene[np.all((scene >= box[0]) & (scene <= box[1]), axis=1)]
         if self.points is not None:
             return None
-        key = ("scene", None if z_range is None else tuple(z_range))
+        key = ("scene", None if z_range is None else tuple(z_range),
+               None if box is None else tuple(np.round(np.concatenate(box), 9)), max_points)
         if key not in self._cache:
-            assert self.depth is not None and self.K is not None
-            self._cache[key] = depth_to_points(self.depth, self.K, None, z_range=z_range,
-                                               depth_scale=self.depth_scale)
+            self._cache[key] = self._backproject_scene(z_range, box, max_points)
         return self._cache[key]
+
+    def _backproject_scene(
+        self, z_range: tuple[float, float] | None, box: tuple | None, max_points: int | None
+    ) -> np.ndarray:
+        assert self.depth is not None and self.K is not None
+        if box is None:
+            return _grid_points(self.depth, self.K, z_range, self.depth_scale, max_points)
+        lo, hi = box
+        z_lo = max(float(lo[2]), 1e-3 if z_range is None else max(float(z_range[0]), 1e-3))
+        z_hi = float(hi[2]) if z_range is None else min(float(hi[2]), float(z_range[1]))
+        empty = np.zeros((0, 3), dtype=np.float32)
+        if z_hi <= z_lo:
+            return empty
+        K = self.K
+        # x / z and y / z over the box are extreme at its corners: the pixel window it can project into
+        xs = np.array([lo[0], hi[0]])[:, None] / np.array([z_lo, z_hi])[None]
+        ys = np.array([lo[1], hi[1]])[:, None] / np.array([z_lo, z_hi])[None]
+        H, W = self.depth.shape
+        u0 = int(np.clip(np.floor(K[0, 0] * xs.min() + K[0, 2]), 0, W))
+        u1 = int(np.clip(np.ceil(K[0, 0] * xs.max() + K[0, 2]) + 1, 0, W))
+        v0 = int(np.clip(np.floor(K[1, 1] * ys.min() + K[1, 2]), 0, H))
+        v1 = int(np.clip(np.ceil(K[1, 1] * ys.max() + K[1, 2]) + 1, 0, H))
+        window = self.depth[v0:v1, u0:u1]
+        if window.size == 0:
+            return empty
+        Kw = K.copy()
+        Kw[0, 2] -= u0
+        Kw[1, 2] -= v0
+        # a hair wider in depth: the exact (float32) box test below decides, as on the whole frame
+        pts = _grid_points(window, Kw, (z_lo - 1e-4, z_hi + 1e-4), self.depth_scale, max_points)
+        if z_range is not None:
+            pts = pts[(pts[:, 2] >= z_range[0]) & (pts[:, 2] <= z_range[1])]
+        return pts[np.all((pts >= lo) & (pts <= hi), axis=1)]
+
+
+def _grid_points(
+    depth: np.ndarray,
+    K: np.ndarray,
+    z_range: tuple[float, float] | None,
+    scale: float,
+    max_points: int | None,
+) -> np.ndarray:
+    """Back-projection of every ``s``-th pixel (see :meth:`Observation.scene_cloud`); (0, 3) when none."""
+    s = 1 if max_points is None else max(1, int(np.sqrt(depth.size / (2.0 * max_points))))
+    if s > 1:
+        depth = depth[::s, ::s]
+        K = K.copy()
+        K[:2] /= s  # pixel (i, j) of the grid is pixel (s i, s j) of the image
+        K[2] = (0.0, 0.0, 1.0)
+    try:
+        return depth_to_points(depth, K, None, z_range=z_range, depth_scale=scale)
+    except ValueError:  # nothing valid
+        return np.zeros((0, 3), dtype=np.float32)

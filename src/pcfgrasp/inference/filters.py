@@ -198,6 +198,20 @@ def _hand_bounds(gripper: PandaGripper) -> tuple[np.ndarray, np.ndarray]:
 _BOUNDS_CACHE: dict[int, tuple[PandaGripper, np.ndarray, np.ndarray]] = {}
 
 
+def hand_reach(approach_distance: float, margin: float = 0.0, gripper: PandaGripper = PANDA) -> float:
+    """How far (metres) from its grasp contact the open hand and its approach path can reach.
+
+    A grasp's contact lies on the object and the pad centres within half the opening of it; every point
+    of the fully open hand's collision mesh lies within ``max |v - pad centre|`` of a pad centre, and the
+    approach path adds ``approach_distance``. Scene points farther than this from every object point
+    cannot collide with any grasp on the object (the planners crop the collision scene with it).
+    """
+    v = np.asarray(gripper.mesh(gripper.max_opening, "collision").vertices, dtype=np.float64)
+    centre = np.array([0.0, 0.0, gripper.gripper_depth])
+    return float(np.linalg.norm(v - centre, axis=1).max() + gripper.max_opening / 2
+                 + float(approach_distance) + float(margin))
+
+
 def gripper_boxes(
     opening: float,
     approach_distance: float = 0.0,

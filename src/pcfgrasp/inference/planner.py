@@ -47,7 +47,13 @@ from pcfgrasp.arm import PandaIK
 from pcfgrasp.camera import Intrinsics
 from pcfgrasp.geometry import MAX_OPENING
 from pcfgrasp.inference.config import PlannerConfig
-from pcfgrasp.inference.filters import closing_filter, collision_filter, reachability_filter, score_filter
+from pcfgrasp.inference.filters import (
+    closing_filter,
+    collision_filter,
+    hand_reach,
+    reachability_filter,
+    score_filter,
+)
 from pcfgrasp.inference.preprocess import prepare_points, uncenter_poses
 from pcfgrasp.inference.result import PlanResult
 from pcfgrasp.inference.select import DEFAULT_THRESHOLD, select_grasps
@@ -408,7 +414,13 @@ class GraspPlanner:
         t_start = time.perf_counter()
         pre = cfg.preprocess
         obj = obs.object_points(pre.z_range, pre.min_points)
-        scene = obs.scene_cloud(pre.z_range) if (cfg.collision or obs.scene_points is not None) else None
+        scene = None
+        if cfg.collision or obs.scene_points is not None:
+            # only the scene a hand grasping the object can touch (a big frame is mostly elsewhere)
+            finite = obj[np.all(np.isfinite(obj), axis=1)] if obj.dtype.kind == "f" else obj
+            reach = hand_reach(cfg.collision_approach, cfg.collision_margin)
+            scene = obs.scene_cloud(pre.z_range, around=finite if len(finite) else None, radius=reach,
+                                    max_points=cfg.collision_max_points)
         t_in = time.perf_counter()
         timings["input"] = (t_in - t_start) * 1e3
         result = self._plan_points(obj, T, scene, k, timings, t_in)
