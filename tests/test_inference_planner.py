@@ -157,7 +157,7 @@ def test_point_input_no_transform_and_max_grasps(planner, scene, monkeypatch) ->
     monkeypatch.setattr(planner_module, "build_model", fail)
     net = planner.network
     pts = _object_points(scene)
-    r = planner.plan(pts, max_grasps=7)
+    r = planner.with_config(collision=False).plan(pts, max_grasps=7)  # random weights: most grasps collide
     assert planner.network is net
     assert len(r) == 7 and r.info["n_input_points"] == len(pts)
     assert r.poses_robot is None and r.T_robot_camera is None

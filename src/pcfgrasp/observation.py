@@ -43,10 +43,16 @@ def _robust_extent(points: np.ndarray) -> np.ndarray:
 class Observation:
     """One view of a target object (validated on construction; see the module docstring).
 
-    Give either ``points`` or ``depth`` + ``K`` (+ ``mask``, or ``segmap`` [+ ``segment_id``]).
+    Give either ``points`` (+ ``point_labels`` [+ ``segment_id``]) or ``depth`` + ``K`` (+ ``mask``, or
+    ``segmap`` [+ ``segment_id``]). A whole scene with several objects is a ``segmap`` (or ``point_labels``)
+    with labels ``> 0`` for the objects (0 the background, negative nothing): :meth:`object_ids` lists them,
+    ``obs.replace(segment_id=k)`` picks one, and ``GraspPlanner.plan_scene`` plans them all.
 
     Attributes:
-        points: (N, 3) numeric object points in metres, camera frame, or ``None`` for depth input.
+        points: (N, 3) numeric object points in metres, camera frame, or ``None`` for depth input; with
+            ``point_labels`` the points of a whole scene.
+        point_labels: (N,) integer label per point (scene point clouds): the target is ``segment_id``
+            (optional when a single label is > 0); every point is part of the collision scene.
         depth: (H, W) numeric depth image, metres times ``1 / depth_scale``; 0 / NaN / inf are invalid.
         K: (3, 3) camera matrix (an :class:`~pcfgrasp.camera.Intrinsics` is converted), with ``depth``.
         mask: (H, W) boolean (or 0/1) mask of the target's pixels; ``None`` with no ``segmap``: every
@@ -69,6 +75,7 @@ class Observation:
     """
 
     points: np.ndarray | None = None
+    point_labels: np.ndarray | None = None
     depth: np.ndarray | None = None
     K: np.ndarray | None = None
     mask: np.ndarray | None = None
@@ -86,8 +93,10 @@ class Observation:
     def __post_init__(self) -> None:
         put = object.__setattr__
         if self.points is not None:
-            if any(v is not None for v in (self.depth, self.K, self.mask, self.segmap, self.segment_id)):
+            if any(v is not None for v in (self.depth, self.K, self.mask, self.segmap)):
                 raise ValueError("points: give either points or depth + K + mask/segmap, not both")
+            if self.segment_id is not None and self.point_labels is None:
+                raise ValueError("segment_id: needs a segmap (or point_labels with points)")
             pts = self.points
             if hasattr(pts, "detach") and hasattr(pts, "cpu"):
                 pts = pts.detach().cpu().numpy()
@@ -97,7 +106,18 @@ class Observation:
             if arr.ndim != 2 or arr.shape[1] != 3:
                 raise ValueError(f"points: expected shape (N, 3), got {arr.shape}")
             put(self, "points", arr)
+            if self.point_labels is not None:
+                lab = np.asarray(self.point_labels)
+                if lab.shape != (len(arr),) or lab.dtype.kind not in "iu":
+                    raise ValueError(
+                        f"point_labels: expected ({len(arr)},) integer labels, got shape {lab.shape} "
+                        f"dtype {lab.dtype}"
+                    )
+                put(self, "point_labels", lab)
+            self._check_segment_id()
         else:
+            if self.point_labels is not None:
+                raise ValueError("point_labels: only with points (depth input takes a segmap)")
             self._check_image()
         if self.depth_scale is None:
             if self.depth is not None and np.asarray(self.depth).dtype.kind in "iub":
@@ -141,9 +161,7 @@ class Observation:
             if seg.shape != d.shape:
                 raise ValueError(f"segmap: shape {seg.shape} differs from the depth image shape {d.shape}")
             put(self, "segmap", seg)
-            sid = self.segment_id
-            if sid is not None and (isinstance(sid, bool) or int(sid) != sid):
-                raise ValueError(f"segment_id: expected an integer label, got {sid!r}")
+            self._check_segment_id()
         elif self.segment_id is not None:
             raise ValueError("segment_id: needs a segmap")
         elif self.mask is not None:
@@ -155,6 +173,18 @@ class Observation:
             put(self, "mask", m.astype(bool))
 
     # -- views of the record
+
+    def _check_segment_id(self) -> None:
+        sid = self.segment_id
+        if sid is not None and (isinstance(sid, bool) or not isinstance(sid, (int, np.integer))):
+            raise ValueError(f"segment_id: expected an integer label, got {sid!r}")
+
+    def object_ids(self) -> list[int]:
+        """The object labels (> 0) of the ``segmap`` or ``point_labels``, ascending; ``[]`` without."""
+        labels = self.segmap if self.segmap is not None else self.point_labels
+        if labels is None:
+            return []
+        return [int(v) for v in np.unique(labels[labels > 0])]
 
     @property
     def kind(self) -> str:
@@ -175,15 +205,18 @@ class Observation:
             return None
         if self.segmap is None:
             return self.mask
-        seg, sid = self.segmap, self.segment_id
+        return self._select(self.segmap, "segmap")
+
+    def _select(self, seg: np.ndarray, what: str) -> np.ndarray:
+        sid = self.segment_id
         if sid is None:
             labels = np.unique(seg[seg != 0])
             if len(labels) != 1:
-                raise ValueError(f"segment_id: the segmap has labels {labels.tolist()}; pass the target's id")
+                raise ValueError(f"segment_id: the {what} has labels {labels.tolist()}; pass the target's id")
             sid = int(labels[0])
         m = seg == sid
         if not m.any():
-            raise ValueError(f"segment_id: label {sid} does not occur in the segmap")
+            raise ValueError(f"segment_id: label {sid} does not occur in the {what}")
         return m
 
     def object_points(self, z_range: tuple[float, float] | None = None, min_points: int = 1) -> np.ndarray:
@@ -198,9 +231,12 @@ class Observation:
         """
         if self.points is not None:
             if "plausible" not in self._cache:
-                self._check_points(self.points)
-                self._cache["plausible"] = True
-            return self.points
+                pts = self.points
+                if self.point_labels is not None:
+                    pts = pts[self._select(self.point_labels, "point_labels")]
+                self._check_points(pts)
+                self._cache["plausible"] = pts
+            return self._cache["plausible"]
         key = ("object", None if z_range is None else tuple(z_range), int(min_points))
         if key not in self._cache:
             assert self.depth is not None and self.K is not None
@@ -289,8 +325,8 @@ class Observation:
                 raise ValueError("radius: needed with around")
             pts = np.asarray(around, dtype=np.float64)
             box = (pts.min(axis=0) - float(radius), pts.max(axis=0) + float(radius))
-        if self.scene_points is not None:
-            scene = self.scene_points
+        if self.scene_points is not None or self.point_labels is not None:
+            scene = self.scene_points if self.scene_points is not None else self.points
             if box is None:
                 return scene
             return scene[np.all((scene >= box[0]) & (scene <= box[1]), axis=1)]

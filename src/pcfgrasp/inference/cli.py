@@ -226,6 +226,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="object mask (PNG or .npy, non-zero = object)")
     p.add_argument("--segment-id", type=int, default=None, metavar="ID",
                    help="the target's label in the segmap / label mask")
+    p.add_argument("--segmap", default=None, metavar="PATH",
+                   help="scene mode: an integer label image (PNG / .npy; 0 background, > 0 objects) on the "
+                        "depth grid; every object is planned against the whole scene")
+    p.add_argument("--object-ids", default=None, metavar="IDS",
+                   help="scene mode: 'all' or comma-separated labels to plan (with --segmap, or the input "
+                        "file's own segmap); results grouped by object id")
     p.add_argument("--intrinsics", default=None, metavar="PATH",
                    help="camera intrinsics JSON/YAML (fx fy cx cy, or K); required for a depth PNG")
     p.add_argument("--depth-scale", type=float, default=None, metavar="S",
@@ -288,8 +294,15 @@ def _predict(args: argparse.Namespace) -> int:
             raise ValueError("--reachability: needs --camera-to-robot")
         if args.top < 0:
             raise ValueError(f"--top: expected a non-negative number, got {args.top}")
+        scene_ids = _object_ids(args.object_ids)
+        scene = args.segmap is not None or args.object_ids is not None
+        if scene and (args.mask is not None or args.segment_id is not None):
+            raise ValueError(
+                "--segmap / --object-ids: scene mode plans every object; drop --mask / --segment-id"
+            )
         data = load_input(args.input, mask=args.mask, segment_id=args.segment_id, intrinsics=args.intrinsics,
-                          depth_scale=args.depth_scale, drop_nonfinite=args.drop_nonfinite)
+                          depth_scale=args.depth_scale, drop_nonfinite=args.drop_nonfinite,
+                          segmap=args.segmap, scene=scene)
         if T is not None:
             data = data.replace(T_robot_camera=T)
         # Reject unusable input before any weights are loaded (the back-projection is kept for planning).
@@ -298,8 +311,18 @@ def _predict(args: argparse.Namespace) -> int:
             n = len(data.points)  # type: ignore[arg-type]
             if n < pre.min_points:
                 raise InputError(f"{data.source}: expected at least {pre.min_points} valid points, got {n}")
-        data.object_points(pre.z_range, pre.min_points)  # + the unit and whole-scene checks
+        if scene:
+            present = data.object_ids()
+            wanted = present if scene_ids is None else scene_ids
+            missing = sorted(set(wanted) - set(present))
+            if missing or not wanted:
+                raise ValueError(f"--object-ids: {missing or 'no object'} not among the segmap's objects "
+                                 f"{present} (labels > 0)")
+        else:
+            data.object_points(pre.z_range, pre.min_points)  # + the unit and whole-scene checks
         planner = load_planner(args.weights, args.checkpoint, args.allow_untrained, config, args.device)
+        if scene:
+            return _save_scene(args, planner, planner.plan_scene(data, wanted), data, T)
         result = planner.plan(data)
     except (ValueError, OSError) as exc:
         message = _one_line(exc)
@@ -338,6 +361,46 @@ def _predict(args: argparse.Namespace) -> int:
           f"{len(result)} grasps of {result.info['n_candidates']} ({planner.source}, "
           f"{result.info['precision']}); plan {result.timings['total']:.0f} ms")
     print(result.table(args.top))
+    print("wrote " + ", ".join(str(p) for p in files.values()))
+    return 0
+
+
+def _object_ids(text: str | None) -> list[int] | None:
+    """``--object-ids``: ``None`` / ``"all"`` -> None (every object), else the listed positive labels."""
+    if text is None or text.strip().lower() == "all":
+        return None
+    try:
+        ids = sorted({int(v) for v in text.split(",") if v.strip()})
+    except ValueError:
+        raise ValueError(f"--object-ids: expected 'all' or comma-separated integers, got {text!r}") from None
+    if not ids or min(ids) <= 0:
+        raise ValueError(f"--object-ids: expected labels > 0, got {text!r}")
+    return ids
+
+
+def _save_scene(args: argparse.Namespace, planner: Any, plan: Any, data: Any, T: np.ndarray | None) -> int:
+    """Write and report a scene plan (``predict`` in scene mode)."""
+    import dataclasses
+
+    from pcfgrasp.inference.planner import UNTRAINED_NOTE
+
+    meta = {"input": str(data.source), "kind": "scene", "untrained": not planner.trained,
+            "config": dataclasses.asdict(planner.config)}
+    files = plan.save(args.out, name=args.name, metadata=meta)
+    if not planner.trained:
+        print(f"WARNING: {UNTRAINED_NOTE}.", file=sys.stderr)
+    if args.quiet:
+        for path in files.values():
+            print(path)
+        return 0
+    print(f"{data.source}: scene of {len(plan.results) + len(plan.skipped)} objects; {len(plan)} grasps "
+          f"({planner.source}); plan {plan.timings['total']:.0f} ms")
+    for oid in plan.object_ids:
+        r = plan.results[oid]
+        best = f", best final score {r.final_scores[0]:.3f}" if len(r) else ""
+        print(f"  object {oid}: {len(r)} grasps of {r.info['n_candidates']}{best}")
+    for oid, why in plan.skipped.items():
+        print(f"  object {oid}: skipped ({why})")
     print("wrote " + ", ".join(str(p) for p in files.values()))
     return 0
 

@@ -62,9 +62,11 @@ class PlannerConfig:
             ``"full"``). The predicted width is returned in ``PlanResult.widths`` in every case.
 
     Collision filter (beyond the paper, :func:`~pcfgrasp.inference.filters.collision_filter`):
-        collision: reject grasps whose open hand or straight approach path holds scene points. The scene
-            is the observation's ``scene_points``, else every valid depth pixel (depth input), else the
-            object points.
+        collision: reject grasps whose open hand or straight approach path holds scene points (default
+            on, as in ``pcfgrasp predict`` and the demo: without it grasps pass through the table and
+            neighbouring objects). The scene is the observation's ``scene_points``, else every valid depth
+            pixel (depth input) or every labelled point (scene point clouds), else the object points;
+            only its part within the hand's reach of the object is checked.
         collision_approach: approach path length checked.
         collision_margin: clearance added around the hand.
         collision_min_points: scene points that make a collision (tolerates isolated depth noise).
@@ -102,7 +104,7 @@ class PlannerConfig:
     # -- opening (a departure from the paper: it commands the predicted opening)
     opening: str = "full"
     # -- collision filter (beyond the paper)
-    collision: bool = False
+    collision: bool = True
     collision_approach: float = 0.1
     collision_margin: float = 0.002
     collision_min_points: int = 3

@@ -35,7 +35,7 @@ untrained network, for tests and benchmarks only (its grasps are meaningless).
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
@@ -56,6 +56,7 @@ from pcfgrasp.inference.filters import (
 )
 from pcfgrasp.inference.preprocess import prepare_points, uncenter_poses
 from pcfgrasp.inference.result import PlanResult
+from pcfgrasp.inference.scene import ScenePlan, plan_scene
 from pcfgrasp.inference.select import DEFAULT_THRESHOLD, select_grasps
 from pcfgrasp.models import (
     GraspNet,
@@ -402,6 +403,13 @@ class GraspPlanner:
                               segment_id=segment_id, depth_scale=scale, T_robot_camera=T_robot_camera,
                               scene_points=scene_points)
         return self._plan(obs, k)
+
+    def plan_scene(
+        self, observation: Observation, object_ids: Iterable[int] | None = None, max_grasps: int | None = None
+    ) -> ScenePlan:
+        """Plan every object of a segmented scene (default all labels > 0), each against the whole scene:
+        :func:`pcfgrasp.inference.scene.plan_scene` with this planner."""
+        return plan_scene(self, observation, object_ids, max_grasps)
 
     def _plan(self, obs: Observation, k: int) -> PlanResult:
         cfg = self.config

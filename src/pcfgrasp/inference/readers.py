@@ -559,6 +559,30 @@ def _read_point_cloud(
 # ------------------------------------------------------------------------------------------ load_input
 
 
+def _points_not_scene(scene: bool, p: Path) -> None:
+    if scene:
+        raise ValueError(
+            f"segmap: {p} is a point cloud; scene mode reads depth + a label image (for labelled points use "
+            "Observation(points=..., point_labels=...) in Python)"
+        )
+
+
+def _label_image(labels: object, name: str = "segmap") -> np.ndarray:
+    """(H, W) integer labels from an array, a ``.npy`` file or a single-channel image."""
+    if isinstance(labels, (str, Path)):
+        p = Path(labels)
+        arr = np.asarray(_np_load(_check_file(p, name), False)) if p.suffix.lower() == ".npy" else None
+        if arr is None:
+            arr = read_image(p, name)
+        name = f"{name} ({p})"
+    else:
+        arr = np.asarray(labels)
+    if arr.ndim != 2 or arr.dtype.kind not in "iu":
+        raise ValueError(f"{name}: expected an (H, W) integer label image, got shape {arr.shape} dtype "
+                         f"{arr.dtype}")
+    return arr.astype(np.int64)
+
+
 def _as_mask(mask: object, segment_id: int | None, name: str = "mask") -> np.ndarray:
     if isinstance(mask, (str, Path)):
         p = Path(mask)
@@ -611,6 +635,8 @@ def load_input(
     drop_nonfinite: bool = False,
     max_points: int | None = PreprocessConfig.max_points,
     seed: int = 0,
+    segmap: PathLike | np.ndarray | None = None,
+    scene: bool = False,
 ) -> Observation:
     """Read one planning input (see the module docstring for the formats).
 
@@ -640,6 +666,11 @@ def load_input(
             The observation's ``n_source_points`` keeps the original count. Depth inputs are not
             affected.
         seed: seed of that subset (``PlannerConfig.seed`` has the same default, 0).
+        segmap: (H, W) integer label image (PNG, ``.npy`` or array; 0 background, > 0 objects) for a
+            depth input; implies ``scene``.
+        scene: return the whole segmented scene (``segmap`` set, no ``mask``) for
+            :meth:`~pcfgrasp.inference.planner.GraspPlanner.plan_scene`: the labels are ``segmap``, else
+            the file's own segmap.
 
     Returns:
         An :class:`~pcfgrasp.observation.Observation`: object ``points`` (float64, camera frame, metres;
@@ -667,6 +698,7 @@ def load_input(
                 "mask: only depth inputs take a mask (a point cloud should hold the object only)"
             )
         pts, n_source = _read_point_cloud(p, drop_nonfinite, max_points, seed)
+        _points_not_scene(scene or segmap is not None, p)
         return Observation(points=pts, source=p, n_source_points=n_source)
 
     data: dict[str, Any]
@@ -687,6 +719,7 @@ def load_input(
                     f"{p}: expected a numeric (N, 3) array, got shape {loaded.shape} dtype {loaded.dtype}"
                 )
             pts, n_source = _cloud_points(loaded, str(p), drop_nonfinite, max_points, seed)
+            _points_not_scene(scene or segmap is not None, p)
             return Observation(points=pts, source=p, n_source_points=n_source)
         elif isinstance(loaded, np.ndarray) and loaded.ndim == 2:
             data = {"depth": np.array(loaded) if isinstance(loaded, np.memmap) else loaded}
@@ -716,6 +749,7 @@ def load_input(
         if pts.dtype.kind not in "fiu" or pts.ndim == 0 or pts.shape[-1] != 3:
             raise InputError(f"{p}: 'xyz' must be an (N, 3) numeric array, got shape {pts.shape}")
         pts, n_source = _cloud_points(pts.reshape(-1, 3), str(p), drop_nonfinite, max_points, seed)
+        _points_not_scene(scene or segmap is not None, p)
         return Observation(points=pts, source=p, n_source_points=n_source)
 
     depth = _depth_metres(depth_raw, depth_scale, f"{p}: depth")
@@ -731,11 +765,24 @@ def load_input(
             f"intrinsics: image size (height, width) {size} does not match the depth image {depth.shape}"
         )
 
+    given = segmap
     segmap = _first_key(data, ("segmap", "seg"))
+    if given is not None:
+        segmap, scene = _label_image(given), True
     if segmap is not None:
         segmap = np.asarray(segmap)
         if segmap.shape != depth.shape:
             raise InputError(f"{p}: segmap shape {segmap.shape} differs from the depth shape {depth.shape}")
+    if scene:
+        if mask is not None:
+            raise ValueError("mask: scene mode takes a segmap (labels), not a mask")
+        if segmap is None:
+            raise ValueError(f"segmap: scene mode needs a label image; {p} has no segmap (pass segmap)")
+        if segmap.dtype.kind not in "iu":
+            raise ValueError(f"segmap: expected integer labels, got dtype {segmap.dtype}")
+        rgb = data.get("rgb")
+        return Observation(depth=depth, K=K, segmap=segmap, rgb=None if rgb is None else np.asarray(rgb),
+                           source=p)
     if mask is not None:
         m = _as_mask(mask, segment_id)
     elif segmap is not None:
@@ -779,7 +826,8 @@ def read_results(path: PathLike) -> dict[str, Any]:
     Returns:
         A dict with ``poses_camera`` (M, 4, 4), ``scores``, ``final_scores``, ``widths`` (not in the
         GraspNet file), ``openings`` (M,), and where stored ``contacts`` (M, 3), ``poses_robot``,
-        ``T_robot_camera``, ``metadata``; for a GraspNet file also ``graspnet`` (M, 17).
+        ``T_robot_camera``, ``metadata``, ``object_ids`` (M,) int64 (scene results; the GraspNet file
+        always has its object-id column); for a GraspNet file also ``graspnet`` (M, 17).
     """
     p = _check_file(path)
     ext = p.suffix.lower()
@@ -802,6 +850,8 @@ def read_results(path: PathLike) -> dict[str, Any]:
             ).reshape(-1, 4),
             "metadata": doc.get("metadata", {}),
         }
+        if grasps and "object_id" in grasps[0]:
+            res["object_ids"] = np.array([g["object_id"] for g in grasps], dtype=np.int64)
         if grasps and "contact" in grasps[0]:
             res["contacts"] = np.array([g["contact"] for g in grasps], dtype=np.float64)
         if doc.get("T_robot_camera") is not None:
@@ -821,5 +871,6 @@ def read_results(path: PathLike) -> dict[str, Any]:
     if ext == ".npy":
         arr = _np_load(p, allow_pickle=False)
         poses, openings, scores = graspnet_to_poses(arr)
-        return {"poses_camera": poses, "openings": openings, "scores": scores, "graspnet": arr}
+        return {"poses_camera": poses, "openings": openings, "scores": scores, "graspnet": arr,
+                "object_ids": arr[:, 16].astype(np.int64)}
     raise InputError(f"{p}: unknown result format {ext!r} (expected .json, .npz, .npy)")

@@ -114,7 +114,7 @@ def write_results(
     final_scores: np.ndarray | None = None,
     contacts: np.ndarray | None = None,
     T_robot_camera: np.ndarray | None = None,
-    object_id: int = -1,
+    object_id: int | np.ndarray = -1,
     name: str = "grasps",
     formats: Sequence[str] = ("json", "npz", "graspnet"),
     metadata: Mapping[str, Any] | None = None,
@@ -132,7 +132,10 @@ def write_results(
         final_scores: (M,) scores after the score filter (default: ``scores``).
         contacts: (M, 3) contact points in the camera frame.
         T_robot_camera: (4, 4) camera pose in the robot base frame; adds robot-frame poses.
-        object_id: the target's id for the GraspNet array.
+        object_id: the target's id (an int for every grasp, or (M,) ints for a whole scene's grasps, grouped
+            by object): the GraspNet array's object-id column; ids >= 0 are also written per grasp
+            (``object_id``) and as an ``objects`` index (``{id: {"first": i, "count": n}}``) in the JSON,
+            and as ``object_ids`` in the NPZ.
         name: file name stem: ``<name>.json``, ``<name>.npz``, ``<name>_graspnet.npy``.
         formats: any of ``"json"``, ``"npz"``, ``"graspnet"``.
         metadata: extra JSON-serialisable information stored in the JSON and NPZ files.
@@ -171,6 +174,11 @@ def write_results(
         openings = np.asarray(opening_from_width(w), dtype=np.float64)
     else:
         openings = vec(openings, "openings", (m,))
+    ids = np.asarray(object_id)
+    if ids.dtype.kind not in "iu" or ids.shape not in ((), (m,)):
+        raise ValueError(f"object_id: expected an integer or ({m},) integers, got {ids!r}")
+    ids = np.broadcast_to(ids.astype(np.int64), (m,))
+    with_ids = bool(m and (ids >= 0).any())
     poses_robot = None if T is None else T @ poses
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -188,6 +196,8 @@ def write_results(
                 "opening": float(openings[i]),
                 "camera": _pose_entry(poses[i]),
             }
+            if with_ids:
+                g["object_id"] = int(ids[i])
             if c is not None:
                 g["contact"] = c[i].tolist()
             if poses_robot is not None:
@@ -208,6 +218,11 @@ def write_results(
             "metadata": meta,
             "grasps": grasps,
         }
+        if with_ids:
+            first = {}
+            for i, o in enumerate(ids.tolist()):
+                first.setdefault(o, [i, 0])[1] += 1
+            doc["objects"] = {str(o): {"first": f, "count": n} for o, (f, n) in first.items()}
         path = out / f"{name}.json"
         path.write_text(json.dumps(doc, indent=1, allow_nan=False))
         written["json"] = path
@@ -220,6 +235,8 @@ def write_results(
             "openings": openings,
             "metadata_json": np.array(json.dumps(meta)),
         }
+        if with_ids:
+            arrays["object_ids"] = np.array(ids)
         if c is not None:
             arrays["contacts"] = c
         if T is not None:
@@ -230,6 +247,6 @@ def write_results(
         written["npz"] = path
     if "graspnet" in formats:
         path = out / f"{name}_graspnet.npy"
-        np.save(path, poses_to_graspnet(poses, openings, fs, depth=graspnet_depth, object_ids=object_id))
+        np.save(path, poses_to_graspnet(poses, openings, fs, depth=graspnet_depth, object_ids=ids))
         written["graspnet"] = path
     return written
