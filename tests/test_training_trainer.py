@@ -147,3 +147,16 @@ def test_init_from_copies_trained_weights_with_a_fresh_optimiser(data, completio
     with pytest.raises(ValueError, match="init_from"):
         Trainer(tiny_config("grasp", data, tmp_path / "c", variant="on_completion", init_from=str(exported),
                             **common))
+
+
+def test_val_every_steps_validates_within_an_epoch(data, completion_run, tmp_path) -> None:
+    """``val_every_steps`` validates (and saves ``last``) inside an epoch; the run's end validates once."""
+    cfg = tiny_config("grasp", data, tmp_path / "vs", max_steps=5, val_every_steps=2, val_max_batches=1,
+                      epochs=10, completion_checkpoint=str(completion_run), best_metric="precision")
+    res = train(cfg)
+    # every 2 steps, at the end of the first epoch (3 steps: 12 training views, batch 4) and at the end
+    assert [row["step"] for row in res.history] == [2, 3, 4, 5]
+    assert [int(r["step"]) for r in _rows(tmp_path / "vs" / "val.csv")] == [2, 3, 4, 5]
+    assert res.best is not None and res.best["metric"] == "precision" and res.best["mode"] == "max"
+    with pytest.raises(ValueError, match="val_every_steps"):
+        cfg.replace(val_every_steps=-1)

@@ -18,10 +18,13 @@ package ``libtcmalloc-minimal4``) is slightly faster still; :func:`tcmalloc_path
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import ctypes.util
 import glob
 import os
+import time
+from collections.abc import Iterator
 
 # glibc mallopt parameter numbers (malloc.h).
 _M_TRIM_THRESHOLD = -1
@@ -109,3 +112,87 @@ def reexec_with_tcmalloc(argv: list[str]) -> None:
         os.execve(sys.executable, [sys.executable, "-m", "pcfgrasp", *argv], env)
     except OSError:
         return  # keep running with glibc malloc (tuned by mallopt)
+
+
+# -- CPU threads under contention
+#
+# A robot computer runs other processes (camera driver, controller). When all of torch's OpenMP threads
+# cannot run at once, every parallel region waits for a descheduled thread: on two shared cores one plan
+# took 5.1-5.5 s with two threads and 0.52 s with one (issue 17). The planner therefore picks its thread
+# count per call from the cores that are free at that moment.
+
+
+def usable_cores() -> int:
+    """The number of CPU cores this process may run on (its affinity mask; ``os.cpu_count()`` elsewhere)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def runnable_tasks() -> int | None:
+    """Tasks (threads) runnable on the whole machine right now, the calling one included.
+
+    Read from the kernel's instantaneous count (the fourth field of ``/proc/loadavg``, ``running/total``);
+    ``None`` where that file does not exist (not Linux).
+    """
+    try:
+        with open("/proc/loadavg") as fh:
+            field = fh.read().split()[3]
+        return max(1, int(field.split("/")[0]))
+    except (OSError, IndexError, ValueError):
+        return None
+
+
+def free_cores(samples: int = 3, interval: float = 0.0005) -> int:
+    """Cores not busy with other work right now: usable cores minus the other runnable tasks, at least 1.
+
+    The kernel's runnable count is instantaneous, so it is read ``samples`` times ``interval`` seconds
+    apart and the smallest count is used (a process that only just woke up does not take a core away).
+    Without ``/proc/loadavg`` every usable core counts as free.
+
+    Args:
+        samples: readings (>= 1).
+        interval: seconds between readings.
+    """
+    cores = usable_cores()
+    counts = []
+    for i in range(max(1, int(samples))):
+        if i:
+            time.sleep(interval)
+        n = runnable_tasks()
+        if n is None:
+            return cores
+        counts.append(n)
+    others = min(counts) - 1  # the reading thread itself is runnable
+    return int(min(cores, max(1, cores - others)))
+
+
+def resolve_threads(threads: int) -> int:
+    """Thread count for one call: ``threads`` itself when positive, :func:`free_cores` when 0."""
+    if threads < 0:
+        raise ValueError(f"threads: expected 0 (automatic) or a positive count, got {threads}")
+    return int(threads) if threads > 0 else free_cores()
+
+
+@contextlib.contextmanager
+def torch_threads(threads: int) -> Iterator[int]:
+    """Run a block with torch's intra-op CPU thread count set for it, restored afterwards.
+
+    Args:
+        threads: 0 picks :func:`free_cores` now; a positive count is used as it is.
+
+    Yields:
+        The thread count in effect inside the block.
+    """
+    import torch
+
+    n = resolve_threads(threads)
+    previous = torch.get_num_threads()
+    if n != previous:
+        torch.set_num_threads(n)
+    try:
+        yield n
+    finally:
+        if torch.get_num_threads() != previous:
+            torch.set_num_threads(previous)

@@ -27,6 +27,19 @@ planner's). The ``ratio`` column is its median total over the PCF-Grasp pipeline
 precision; ``paired`` the median of the run-by-run ratios (the two pipelines alternate run by run, so both
 see the same load on a shared machine).
 
+Two more modes, each with its own table:
+
+- ``--busy``: latency under CPU contention. For each thread policy of ``--thread-policies`` (``auto``:
+  the planner's default ``PlannerConfig.threads = 0``, threads chosen per plan from the free cores;
+  ``all``: every usable core, torch's default; or a fixed count) the PCF-Grasp pipeline is timed on a
+  quiet machine and then with a competing busy process (a Python spin loop pinned to the last usable
+  core, which stops by itself after ``--busy-seconds``), in the same run. ``ratio`` = busy / quiet median
+  of that policy; ``vs quiet default`` = busy median / the quiet median of the first policy.
+- ``--frame``: the whole plan from a rendered 1280x720 depth frame (the demo object seen by
+  :data:`pcfgrasp.camera.AZURE_KINECT`), mask, intrinsics and camera pose, collision filter on: the
+  ``input`` stage is the pre-processing of the frame (mask crop, back-projection, the collision scene
+  cropped to the hand's reach).
+
 Numbers are medians over ``--repeats`` runs after ``--warmup`` runs (and the fastest run's total);
 nothing is asserted. The CLI's allocator tuning (:func:`pcfgrasp._runtime.tune_allocator`) is applied
 first.
@@ -35,15 +48,19 @@ first.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import statistics
+import subprocess
+import sys
 import time
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
 import torch
 
-from pcfgrasp._runtime import tune_allocator
+from pcfgrasp._runtime import torch_threads, tune_allocator, usable_cores
 from pcfgrasp.bench import Column, format_table, format_values
 from pcfgrasp.inference.config import PlannerConfig
 from pcfgrasp.inference.filters import score_filter
@@ -59,7 +76,7 @@ from pcfgrasp.models import (
 )
 from pcfgrasp.models.grasp_net import decode_grasps
 
-__all__ = ["COLUMNS", "CgnStyleRunner", "add_arguments", "run", "time_pipeline"]
+__all__ = ["COLUMNS", "CgnStyleRunner", "add_arguments", "busy_process", "run", "time_pipeline"]
 
 #: Stage columns of the table, in order.
 COLUMNS: tuple[str, ...] = (
@@ -73,7 +90,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--dtypes", default="fp32,bf16", help="comma-separated: fp32, bf16")
     parser.add_argument("--repeats", type=int, default=10, help="timed runs per measurement (10)")
     parser.add_argument("--warmup", type=int, default=2, help="untimed runs first (2)")
-    parser.add_argument("--threads", type=int, default=0, help="torch threads (0: leave as is)")
+    parser.add_argument("--threads", type=int, default=0,
+                        help="torch threads of both pipelines (0: the planner's automatic choice per run)")
     parser.add_argument("--object", default="mug", help="demo object category (mug)")
     parser.add_argument("--seed", type=int, default=0, help="scene and weights seed (0)")
     parser.add_argument("--cgn-points", type=int, default=20000,
@@ -85,6 +103,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="hard limit on the grasps returned")
     parser.add_argument("--collision", action="store_true", help="include the collision filter")
     parser.add_argument("--reachability", action="store_true", help="include the reachability (IK) filter")
+    parser.add_argument("--busy", action="store_true",
+                        help="contention mode: each thread policy quiet, then against a busy process")
+    parser.add_argument("--thread-policies", default="auto,all,1",
+                        help="--busy: comma-separated policies: auto (the planner default), all (every "
+                             "usable core) or a thread count (auto,all,1)")
+    parser.add_argument("--busy-seconds", type=float, default=600.0,
+                        help="--busy: the busy process stops by itself after this long (600)")
+    parser.add_argument("--frame", action="store_true",
+                        help="also time the whole plan from a rendered 1280x720 depth frame")
     parser.add_argument("--json", default=None, help="also write the results to this JSON file")
 
 
@@ -200,8 +227,8 @@ def run(args: argparse.Namespace) -> int:
     from pcfgrasp.inference.demo import demo_scene
 
     allocator = tune_allocator()
-    if args.threads:
-        torch.set_num_threads(args.threads)
+    if args.threads < 0:
+        raise ValueError("--threads: expected 0 (automatic) or a positive count")
     sizes = [s for s in args.sizes.split(",") if s]
     dtypes = [d for d in args.dtypes.split(",") if d]
     for s in sizes:
@@ -215,6 +242,9 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(f"--{name.replace('_', '-')}: expected a positive integer")
     if args.warmup < 0:
         raise ValueError("--warmup: expected a non-negative integer")
+    policies = _thread_policies(args.thread_policies) if args.busy else []
+    if args.busy and args.busy_seconds <= 0:
+        raise ValueError("--busy-seconds: expected a positive number of seconds")
     if "bf16" in dtypes and not bf16_supported("cpu"):
         print("bf16: not supported natively on this CPU; skipped")
         dtypes = [d for d in dtypes if d != "bf16"]
@@ -224,14 +254,15 @@ def run(args: argparse.Namespace) -> int:
     points = object_points_from_depth(obs.depth, obs.K, obs.mask, pre)
     T = obs.T_robot_camera
     print(f"pcfgrasp bench pipeline: {scene.object_name}, {len(points)} object points -> 1024; torch "
-          f"{torch.__version__}, {torch.get_num_threads()} threads, allocator: {allocator}; median of "
+          f"{torch.__version__}, threads {args.threads or 'auto'} of {usable_cores()} cores, allocator: "
+          f"{allocator}; median of "
           f"{args.repeats} runs after {args.warmup}; filters: score filter + spread-out top-{args.max_grasps}"
           + (" + collision" if args.collision else "") + (" + reachability" if args.reachability else ""))
     rows: list[dict[str, Any]] = []
     for size in sizes:
         for dtype in dtypes:
             config = PlannerConfig(precision=dtype, max_grasps=args.max_grasps, collision=args.collision,
-                                   reachability=args.reachability, seed=args.seed)
+                                   reachability=args.reachability, seed=args.seed, threads=args.threads)
             planner = GraspPlanner.random_init(size, "pcf", seed=args.seed, device="cpu", config=config)
             cgn = None if args.no_cgn else CgnStyleRunner(size, args.cgn_points, args.cgn_npoint, config,
                                                           args.seed)
@@ -239,7 +270,8 @@ def run(args: argparse.Namespace) -> int:
             pcf_runs, cgn_runs = [], []
             for i in range(args.warmup + args.repeats):
                 t = time_pipeline(planner, points, T, 1, 0, raw=True)
-                c = None if cgn is None else cgn.plan(points, T)
+                with torch_threads(args.threads):
+                    c = None if cgn is None else cgn.plan(points, T)
                 if i >= args.warmup:
                     pcf_runs.append(t)
                     if c is not None:
@@ -260,10 +292,174 @@ def run(args: argparse.Namespace) -> int:
                 rows.append(crow)
                 _print_row(crow)
     _print_table(rows)
+    results: dict[str, Any] = {"pipeline": rows}
+    if args.busy:
+        results["contention"] = run_contention(sizes, dtypes, policies, points, T, args)
+    if args.frame:
+        results["frame"] = run_frame(sizes, dtypes, args)
     if args.json:
         with open(args.json, "w") as fh:
-            json.dump(rows, fh, indent=2)
+            json.dump(results, fh, indent=2)
     return 0
+
+
+# ------------------------------------------------------------------------------------ contention mode
+
+
+def _thread_policies(text: str) -> list[str]:
+    """``--thread-policies`` as a list of ``"auto"``, ``"all"`` and positive counts (as strings)."""
+    out = []
+    for item in (t.strip() for t in text.split(",")):
+        if not item:
+            continue
+        if item not in ("auto", "all") and not (item.isdigit() and int(item) > 0):
+            raise ValueError(f"--thread-policies: unknown policy {item!r} (expected auto, all or a count)")
+        out.append(item)
+    if not out:
+        raise ValueError("--thread-policies: expected at least one policy")
+    return out
+
+
+def _policy_threads(policy: str) -> int:
+    """``PlannerConfig.threads`` of a policy: 0 (auto), every usable core (all) or the count."""
+    return 0 if policy == "auto" else usable_cores() if policy == "all" else int(policy)
+
+
+@contextlib.contextmanager
+def busy_process(seconds: float = 600.0, core: int | None = None) -> Iterator[subprocess.Popen]:
+    """Run a competing CPU-bound process (a Python spin loop) for the duration of a block.
+
+    It is pinned to ``core`` (default: the last core this process may use) where the platform allows,
+    stops by itself after ``seconds`` even if the block never ends (a killed benchmark leaves nothing
+    spinning), and is killed when the block exits. The block starts once the loop runs.
+
+    Args:
+        seconds: the loop's own time limit.
+        core: the CPU index to pin it to.
+    """
+    if core is None:
+        try:
+            import os
+
+            core = max(os.sched_getaffinity(0))
+        except (AttributeError, OSError):
+            core = None
+    code = (
+        "import os, sys, time\n"
+        f"core = {core!r}\n"
+        "if core is not None and hasattr(os, 'sched_setaffinity'):\n"
+        "    os.sched_setaffinity(0, {core})\n"
+        "print('ready', flush=True)\n"
+        f"end = time.monotonic() + {float(seconds)!r}\n"
+        "while time.monotonic() < end:\n"
+        "    pass\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout is not None
+        proc.stdout.readline()  # "ready": the spin loop starts right after
+        time.sleep(0.2)
+        yield proc
+    finally:
+        proc.kill()
+        proc.wait()
+
+
+def _time_totals(planner: GraspPlanner, points: np.ndarray, T: np.ndarray | None, repeats: int,
+                 warmup: int) -> tuple[list[float], list[int]]:
+    """Total milliseconds and the thread counts used, per timed run."""
+    totals, threads = [], []
+    for i in range(warmup + repeats):
+        r = planner.plan(points, T_robot_camera=T)
+        if i >= warmup:
+            totals.append(r.timings["total"])
+            threads.append(int(r.info.get("threads", 0)))
+    return totals, threads
+
+
+def run_contention(sizes: list[str], dtypes: list[str], policies: list[str], points: np.ndarray,
+                   T: np.ndarray | None, args: argparse.Namespace) -> list[dict[str, Any]]:
+    """The ``--busy`` table: each thread policy quiet, then against a busy process on one core."""
+    print(f"\ncontention: a busy process pinned to one of {usable_cores()} usable cores; policies "
+          f"{', '.join(policies)}", flush=True)
+    rows: list[dict[str, Any]] = []
+    for size in sizes:
+        for dtype in dtypes:
+            base_quiet = None
+            for policy in policies:
+                config = PlannerConfig(precision=dtype, max_grasps=args.max_grasps, collision=args.collision,
+                                       reachability=args.reachability, seed=args.seed,
+                                       threads=_policy_threads(policy))
+                planner = GraspPlanner.random_init(size, "pcf", seed=args.seed, device="cpu", config=config)
+                quiet, tq = _time_totals(planner, points, T, args.repeats, args.warmup)
+                with busy_process(args.busy_seconds):
+                    busy, tb = _time_totals(planner, points, T, args.repeats, args.warmup)
+                planner.close()
+                q, b = statistics.median(quiet), statistics.median(busy)
+                base_quiet = q if base_quiet is None else base_quiet
+                row = {"policy": policy, "size": size, "dtype": dtype, "quiet": q, "busy": b,
+                       "ratio": b / q, "vs_default": b / base_quiet, "busy_max": max(busy),
+                       "threads_quiet": _spread(tq), "threads_busy": _spread(tb)}
+                rows.append(row)
+                print(f"  [{policy} / {size} / {dtype}] quiet {q:.1f} ms ({row['threads_quiet']} threads), "
+                      f"busy {b:.1f} ms ({row['threads_busy']} threads), ratio {b / q:.2f}", flush=True)
+    columns = (
+        Column("policy", 7), Column("size", 8), Column("dtype", 5),
+        Column("threads_quiet", 8, ">", title="thr q"), Column("quiet", 9, ">", ".1f"),
+        Column("threads_busy", 8, ">", title="thr b"), Column("busy", 9, ">", ".1f"),
+        Column("busy_max", 9, ">", ".1f", title="busy max"), Column("ratio", 6, ">", ".2f"),
+        Column("vs_default", 10, ">", ".2f", title="vs q dflt"),
+    )
+    print("\nmedian total ms, quiet and with a busy process on one core (thr = threads the planner used; "
+          "ratio = busy / quiet of the policy; vs q dflt = busy / quiet median of the first policy)")
+    print(format_table(columns, rows))
+    return rows
+
+
+def _spread(values: list[int]) -> str:
+    """``"2"`` or ``"1-2"``: the range of thread counts used."""
+    lo, hi = min(values), max(values)
+    return f"{lo}" if lo == hi else f"{lo}-{hi}"
+
+
+# ----------------------------------------------------------------------------------------- frame mode
+
+
+def run_frame(sizes: list[str], dtypes: list[str], args: argparse.Namespace) -> list[dict[str, Any]]:
+    """The ``--frame`` table: the whole plan from a 1280x720 depth frame, pre-processing included."""
+    from pcfgrasp.camera import AZURE_KINECT
+    from pcfgrasp.inference.demo import demo_scene
+
+    scene = demo_scene(args.object, args.seed, intrinsics=AZURE_KINECT)
+    obs = scene.observation
+    h, w = obs.depth.shape
+    print(f"\nframe: {w}x{h} depth, {int(obs.mask.sum())} mask pixels ({scene.object_name}), collision "
+          "filter on", flush=True)
+    rows: list[dict[str, Any]] = []
+    for size in sizes:
+        for dtype in dtypes:
+            config = PlannerConfig(precision=dtype, max_grasps=args.max_grasps, collision=True,
+                                   reachability=args.reachability, seed=args.seed)
+            planner = GraspPlanner.random_init(size, "pcf", seed=args.seed, device="cpu", config=config)
+            runs = []
+            for i in range(args.warmup + args.repeats):
+                r = planner.plan(obs)
+                if i >= args.warmup:
+                    runs.append(dict(r.timings))
+            planner.close()
+            ms = {k: statistics.median(r[k] for r in runs) for k in ("input", "fps", "completion",
+                                                                       "first_layer", "backbone", "heads",
+                                                                       "decode", "filters", "total")
+                  if all(k in r for r in runs)}
+            row = {"frame": f"{w}x{h}", "size": size, "dtype": dtype, **ms}
+            rows.append(row)
+    columns = (Column("frame", 9), Column("size", 8), Column("dtype", 5),
+               *(Column(k, 11, ">", ".1f") for k in ("input", "fps", "completion", "first_layer",
+                                                      "backbone", "heads", "decode", "filters", "total")))
+    print("\nmedian ms per stage from the depth frame (input = pre-processing of the frame: mask crop, "
+          "back-projection, collision scene)")
+    print(format_table(columns, rows))
+    return rows
 
 
 def _print_row(row: dict[str, Any]) -> None:

@@ -48,6 +48,7 @@ from pcfgrasp.data.noise import SensorNoise
 from pcfgrasp.data.objects import CATEGORIES, TEST_CATEGORIES, UNSEEN_CATEGORIES, make_object
 from pcfgrasp.data.quality import PadRayConfig
 from pcfgrasp.evaluation.cell import CAMERA_PLACEMENTS, CellConfig, RobotCell
+from pcfgrasp.inference.scene import plan_scene
 
 __all__ = [
     "EXPERIMENTS",
@@ -467,11 +468,14 @@ def _clutter_scene(
 def run_clutter_round(
     config: ExperimentConfig, scenario: str, round_index: int, method: str, min_pixels: int = 150
 ) -> dict[str, Any]:
-    """One clutter-removal round (VGN/GIGA protocol): plan on every visible object, execute the best-scored
-    grasp, remove the object on success; stop after two consecutive failures or when the table is clear.
+    """One clutter-removal round (VGN/GIGA protocol): plan every visible object in one scene-mode call
+    (:func:`pcfgrasp.inference.scene.plan_scene`: each object against the whole observed scene), execute
+    the best-scored grasp of the scene, remove the object on success; stop after two consecutive failures
+    or when the table is clear.
 
     Returns:
-        ``method, scenario, round, seed, n_objects, attempts, successes, cleared, outcomes`` (list).
+        ``method, scenario, round, seed, n_objects, attempts, successes, cleared, outcomes`` (list),
+        ``plan_ms`` (planning time of the round), ``sim_s``.
     """
     seed = trial_seed(config.seed, "clutter", scenario, round_index)
     spec = METHODS[method]
@@ -486,25 +490,23 @@ def run_clutter_round(
         outcomes: list[str] = []
         fails = 0
         successes = 0
+        plan_ms = 0.0
         while cell.objects and fails < 2 and len(outcomes) < 2 * n_objects:
             obs = cell.observe(seed=seed + len(outcomes))
+            # scene mode: every visible object planned once against the whole observed scene
+            targets = [oid for oid, px in obs.meta["visible"].items() if px >= min_pixels]
             best = None
-            for oid, px in obs.meta["visible"].items():
-                if px < min_pixels:
-                    continue
-                res, _ = _plan(planner, obs, oid, config.max_grasps)
-                if (
-                    res is not None
-                    and len(res)
-                    and (best is None or res.final_scores[0] > best[1].final_scores[0])
-                ):
-                    best = (oid, res)
+            if targets:
+                scene = plan_scene(planner, obs, targets, config.max_grasps)
+                plan_ms += scene.timings["total"]
+                best = scene.best()
             if best is None:
                 outcomes.append("no_grasp")
                 fails += 1
                 continue
-            oid, res = best
-            ex = cell.execute(res.poses_robot[0], float(res.openings[0]), oid)
+            oid, g = best
+            res = scene[oid]
+            ex = cell.execute(res.poses_robot[g], float(res.openings[g]), oid)
             outcomes.append(ex.outcome)
             if ex.success:
                 successes += 1
@@ -527,6 +529,7 @@ def run_clutter_round(
         successes=successes,
         cleared=successes / max(n_objects, 1),
         outcomes=outcomes,
+        plan_ms=plan_ms,
         sim_s=time.perf_counter() - t0,
     )
 

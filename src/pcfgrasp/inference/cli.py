@@ -153,8 +153,9 @@ def _add_planner_arguments(p: argparse.ArgumentParser) -> None:
                    help="network precision: auto (default: bf16 autocast where the CPU/GPU has native bf16, "
                         "else fp32), fp32 or bf16")
     w.add_argument("--bf16", action="store_true", help="same as --precision bf16")
-    w.add_argument("--threads", type=int, default=0,
-                   help="torch CPU threads (0: torch's default; 1 is fastest on a heavily shared machine)")
+    w.add_argument("--threads", type=int, default=d.threads,
+                   help="torch CPU threads while planning (0, the default: chosen per plan from the cores "
+                        "other processes leave free; N: exactly N)")
     s = p.add_argument_group("selection and filters")
     s.add_argument("--max-grasps", type=int, default=d.max_grasps,
                    help=f"hard limit on the grasps returned (default {d.max_grasps})")
@@ -180,16 +181,12 @@ def _add_planner_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _planner_config(args: argparse.Namespace, collision: bool, **pre: Any) -> Any:
-    """The PlannerConfig of the common options (and the torch thread count, a process setting)."""
-    import torch
-
+    """The PlannerConfig of the common options."""
     from pcfgrasp.inference.config import PlannerConfig
     from pcfgrasp.inference.preprocess import PreprocessConfig
 
     if args.threads < 0:
         raise ValueError(f"--threads: expected a non-negative number, got {args.threads}")
-    if args.threads:
-        torch.set_num_threads(args.threads)
 
     return PlannerConfig(
         preprocess=PreprocessConfig(**pre),
@@ -205,6 +202,7 @@ def _planner_config(args: argparse.Namespace, collision: bool, **pre: Any) -> An
         collision_hand=args.collision_hand,
         reachability=args.reachability,
         pregrasp_offset=args.pregrasp_offset,
+        threads=args.threads,
     )
 
 
@@ -275,9 +273,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     d.add_argument("--no-png", action="store_true", help="do not write demo.png")
     d.add_argument("--no-html", action="store_true", help="do not write demo.html")
     _add_planner_arguments(d)
-    # One torch thread by default: a single thread is immune to the many-fold slowdown of two OpenMP
-    # threads on a machine whose cores are shared (``docs/measurements.md``, section "Demo threads").
-    d.set_defaults(func=_demo, threads=1)
+    d.set_defaults(func=_demo)
 
 
 # -------------------------------------------------------------------------------------------- commands

@@ -82,6 +82,12 @@ class PlannerConfig:
             kinematics; :func:`~pcfgrasp.inference.filters.reachability_filter`). Needs ``T_robot_camera``.
         pregrasp_offset: pre-grasp distance behind the grasp along -approach.
 
+    Runtime:
+        threads: torch's intra-op CPU threads while a call plans (restored afterwards): 0 (default)
+            picks them per call from the cores that other processes leave free at that moment
+            (:func:`pcfgrasp._runtime.free_cores`, at least 1), so that a busy robot computer does not
+            make the threads wait on each other; a positive count fixes them.
+
     Budget and randomness:
         max_filter_checks: at most this many grasps are checked by the lazy filters per call (they run
             on the selected grasps only, see :mod:`pcfgrasp.inference.planner`).
@@ -114,6 +120,8 @@ class PlannerConfig:
     closing_min_points: int = 0
     reachability: bool = False
     pregrasp_offset: float = 0.1
+    # -- runtime (not in the paper: CPU threads chosen per call for a shared machine)
+    threads: int = 0
     # -- budget and randomness
     max_filter_checks: int = 256
     seed: int = 0
@@ -130,7 +138,8 @@ class PlannerConfig:
         for name in ("score_filter", "collision", "reachability"):
             check_bool(getattr(self, name), name)
         for name, lowest in (("max_grasps", 1), ("collision_min_points", 1), ("collision_max_points", 1),
-                             ("closing_min_points", 0), ("max_filter_checks", 1), ("seed", 0)):
+                             ("closing_min_points", 0), ("max_filter_checks", 1), ("seed", 0),
+                             ("threads", 0)):
             check_int(getattr(self, name), name, lowest)
         if self.max_spread is not None:
             check_int(self.max_spread, "max_spread", 0)

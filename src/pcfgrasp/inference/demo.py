@@ -15,15 +15,17 @@ Without installed weights it refuses to run unless ``allow_untrained`` (``--allo
 it then uses a randomly initialised compact network and says so in every output: the pipeline runs, but
 the grasps are meaningless.
 
-The command runs torch on one CPU thread unless ``--threads`` says otherwise: on a machine whose two cores
-are shared with other work two OpenMP threads wait on each other (why: ``docs/measurements.md``, section
-"Demo threads").
+The planner picks its CPU threads per plan from the cores that other processes leave free
+(``PlannerConfig.threads = 0``; ``--threads N`` fixes them): on a machine whose cores are shared with other
+work, OpenMP threads that cannot all run wait on each other (``docs/measurements.md``, section
+"Planner threads under load").
 
 Frames: world (table top z = 0, z up), camera (OpenCV), robot (Panda base, z up, x towards the object).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -31,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pcfgrasp.camera import Intrinsics
 from pcfgrasp.inference.config import PlannerConfig
 from pcfgrasp.inference.planner import UNTRAINED_NOTE, load_planner
 from pcfgrasp.inference.result import PlanResult
@@ -97,7 +100,8 @@ def robot_pose_opposite_camera(
     return T
 
 
-def demo_scene(category: str = "mug", seed: int = 0, view: int = 0) -> DemoScene:
+def demo_scene(category: str = "mug", seed: int = 0, view: int = 0,
+               intrinsics: Intrinsics | None = None) -> DemoScene:
     """Render the demo view of a packaged procedural object (deterministic for a (category, seed, view)).
 
     Views with too few object points are skipped (the next index is tried).
@@ -106,6 +110,8 @@ def demo_scene(category: str = "mug", seed: int = 0, view: int = 0) -> DemoScene
         category: an object category of :data:`pcfgrasp.data.objects.CATEGORIES`.
         seed: object and scene seed (non-negative).
         view: first view index to try (0-7).
+        intrinsics: the depth camera (default: RealSense D435 at 640x480; for example
+            :data:`pcfgrasp.camera.AZURE_KINECT` renders a 1280x720 frame).
     """
     from pcfgrasp.data.objects import CATEGORIES, make_object
     from pcfgrasp.data.scenes import ViewConfig, make_scene, render_view
@@ -117,7 +123,13 @@ def demo_scene(category: str = "mug", seed: int = 0, view: int = 0) -> DemoScene
     if isinstance(view, bool) or not isinstance(view, int) or not 0 <= view < n_views:
         raise ValueError(f"view: expected an index 0-{n_views - 1}, got {view!r}")
     obj = make_object(category, int(seed))
-    scene = make_scene(obj, ViewConfig(n_views=n_views, keep_images=True), seed=int(seed))
+    views = ViewConfig(n_views=n_views, keep_images=True)
+    if intrinsics is not None:
+        if not isinstance(intrinsics, Intrinsics):
+            kind = type(intrinsics).__name__
+            raise ValueError(f"intrinsics: expected a pcfgrasp.camera.Intrinsics, got {kind}")
+        views = dataclasses.replace(views, intrinsics=intrinsics)
+    scene = make_scene(obj, views, seed=int(seed))
     for i in [*range(view, n_views), *range(view)]:
         v = render_view(scene, i)
         if v is not None and v.depth is not None and v.mask is not None:

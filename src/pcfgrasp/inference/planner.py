@@ -43,6 +43,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from pcfgrasp._runtime import torch_threads
 from pcfgrasp.arm import PandaIK
 from pcfgrasp.camera import Intrinsics
 from pcfgrasp.geometry import MAX_OPENING
@@ -420,6 +421,16 @@ class GraspPlanner:
             )
         timings: dict[str, float] = {}
         t_start = time.perf_counter()
+        with torch_threads(cfg.threads) as n_threads:
+            result = self._plan_observation(obs, k, timings, t_start)
+        result.info["threads"] = n_threads
+        timings["total"] = (time.perf_counter() - t_start) * 1e3
+        return result
+
+    def _plan_observation(self, obs: Observation, k: int, timings: dict[str, float],
+                          t_start: float) -> PlanResult:
+        cfg = self.config
+        T = obs.T_robot_camera
         pre = cfg.preprocess
         obj = obs.object_points(pre.z_range, pre.min_points)
         scene = None
@@ -436,7 +447,6 @@ class GraspPlanner:
             # a reader may have subsampled a huge cloud already: report the file's own count
             result.info["n_loaded_points"] = result.info["n_input_points"]
             result.info["n_input_points"] = int(obs.n_source_points)
-        timings["total"] = (time.perf_counter() - t_start) * 1e3
         return result
 
     def with_config(self, **changes: Any) -> GraspPlanner:

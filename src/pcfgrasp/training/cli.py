@@ -56,6 +56,10 @@ def _add_common(p: argparse.ArgumentParser, stage: str) -> None:
     p.add_argument("--lr", type=float, default=None, help="base learning rate")
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--val-max-batches", type=int, default=None, help="validate on at most N batches")
+    p.add_argument("--val-every-steps", type=int, default=None, metavar="N",
+                   help="also validate and save every N steps (epochs of big data sets are long)")
+    p.add_argument("--best-metric", default=None, metavar="NAME",
+                   help="validation result that selects the best checkpoint (e.g. precision, loss_total)")
     bf = p.add_mutually_exclusive_group()
     bf.add_argument("--bf16", dest="bf16", action="store_true", default=None, help="bf16 autocast")
     bf.add_argument("--no-bf16", dest="bf16", action="store_false", help="fp32 only")
@@ -147,6 +151,8 @@ def _overrides(args: argparse.Namespace) -> dict[str, Any]:
         "lr": "lr",
         "seed": "seed",
         "val_max_batches": "val_max_batches",
+        "val_every_steps": "val_every_steps",
+        "best_metric": "best_metric",
         "bf16": "bf16",
         "completion_checkpoint": "completion_checkpoint",
         "init_from": "init_from",

@@ -301,6 +301,8 @@ class TrainConfig:
         loss: grasp stage: loss weights and options.
         metrics: grasp stage: validation metric settings.
         val_every: validate every this many epochs (always also at the end of the run).
+        val_every_steps: also validate (and save ``last``) every this many steps (0: off); an epoch of
+            data v2 is hours of CPU steps, so the curves and the ``best`` checkpoint need this.
         val_max_batches: validate on at most this many batches per process (None: the whole split).
         best_metric: validation result that selects the ``best`` checkpoint (default
             ``chamfer_l1`` for completion, ``loss_total`` for grasp).
@@ -341,6 +343,7 @@ class TrainConfig:
     loss: LossConfig = field(default_factory=LossConfig)
     metrics: MetricConfig = field(default_factory=MetricConfig)
     val_every: int = 1
+    val_every_steps: int = 0
     val_max_batches: int | None = None
     best_metric: str | None = None
     best_mode: str | None = None
@@ -414,6 +417,7 @@ class TrainConfig:
         _set(self, "label_radius", _float(self.label_radius, "label_radius", lo=0.0, lo_open=True))
         _bool(self.label_table_free, "label_table_free")
         check_int(self.val_every, "val_every")
+        check_int(self.val_every_steps, "val_every_steps", 0)
         _opt_pos_int(self.val_max_batches, "val_max_batches")
         default_metric, default_mode = DEFAULT_BEST[self.stage]
         metric = default_metric if self.best_metric is None else self.best_metric

@@ -708,7 +708,11 @@ class Trainer:
                         if bar is not None:
                             bar.set_postfix(loss=f"{row['loss_total']:.4g}", lr=f"{row['lr']:.2g}")
                         acc, n_log, t_log = {}, 0, time.perf_counter()
-                    if c.checkpoint_every and st.step % c.checkpoint_every == 0:
+                    if c.val_every_steps and st.step % c.val_every_steps == 0 and st.step < end_step:
+                        self._validate_and_select(logger)
+                        self._save("last")
+                        saved_step = st.step
+                    elif c.checkpoint_every and st.step % c.checkpoint_every == 0:
                         self._save("last")
                         saved_step = st.step
                     if st.step >= end_step or out_of_time():
