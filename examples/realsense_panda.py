@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pcfgrasp import GraspPlanner, Observation
+from pcfgrasp import GraspPlanner, Observation, PlannerConfig
 from pcfgrasp.arm import pregrasp_poses
 from pcfgrasp.geometry import matrix_to_quaternion
 from pcfgrasp.gripper import tcp_poses
@@ -187,7 +187,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--segment", choices=("mask", "above-table"), default="mask",
                     help="target mask: the recording's mask.png (default) or the plane-removal stand-in")
     ap.add_argument("--top", type=int, default=3, help="grasps to print commands for")
-    ap.add_argument("--threads", type=int, default=1, help="torch threads (1: robust on a busy robot PC)")
+    ap.add_argument("--threads", type=int, default=0,
+                    help="torch threads while planning (0: chosen per plan from the free cores)")
     ap.add_argument("--execute", action="store_true", help="send the best grasp to the robot (franky)")
     ap.add_argument("--robot-ip", default=None)
     args = ap.parse_args(argv)
@@ -207,10 +208,8 @@ def main(argv: list[str] | None = None) -> int:
         depth_m = frame["depth"].astype(np.float32) * frame["depth_scale"]
         frame["mask"] = segment_above_table(depth_m, frame["K"], np.random.default_rng(0))
 
-    import torch
-
-    torch.set_num_threads(args.threads)
-    planner = GraspPlanner.from_pretrained("default")  # collision filter on, full opening: the defaults
+    # collision filter on, full opening, threads from the free cores: the defaults
+    planner = GraspPlanner.from_pretrained("default", config=PlannerConfig(threads=args.threads))
     obs = Observation(depth=frame["depth"], K=frame["K"], mask=frame["mask"],
                       depth_scale=frame["depth_scale"], T_robot_camera=frame["T_robot_camera"])
     result = planner.plan(obs)

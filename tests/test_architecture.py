@@ -18,4 +18,4 @@ def test_import_contracts_are_kept() -> None:
         pytest.skip("import-linter is not installed (pip install -e '.[test]')")
     proc = subprocess.run([exe, "--no-cache"], cwd=REPO, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-2000:]
-    assert "2 kept, 0 broken" in proc.stdout
+    assert "3 kept, 0 broken" in proc.stdout

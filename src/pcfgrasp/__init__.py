@@ -12,9 +12,10 @@ The package is layered; each layer imports only the layers below it (``docs/arch
 
 - :mod:`pcfgrasp.cli`: the command line
 - :mod:`pcfgrasp.bench`: the benchmarks; :mod:`pcfgrasp.evaluation`: the simulated robot cell, the paper's
-  experiments, labeller studies
+  experiments, labeller studies; :mod:`pcfgrasp.service`: ``pcfgrasp serve``, the planner over HTTP
 - :mod:`pcfgrasp.inference`: the planners (network and geometric baseline), filters, file formats;
-  :mod:`pcfgrasp.training`: labels, losses, data loading and the training loops
+  :mod:`pcfgrasp.training`: labels, losses, data loading and the training loops; :mod:`pcfgrasp.client`:
+  the service's client (no torch)
 - :mod:`pcfgrasp.data`: training data from meshes; :mod:`pcfgrasp.models`: the networks and their weights
 - :mod:`pcfgrasp.physics`: the free Panda hand, rigid bodies and the shake test that labels grasps
 - :mod:`pcfgrasp.arm`, :mod:`pcfgrasp.observation`, :mod:`pcfgrasp.visualization`: the Panda arm's IK, the

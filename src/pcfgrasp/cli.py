@@ -26,6 +26,7 @@ _COMMAND_MODULES: tuple[str, ...] = (
     "pcfgrasp.training.cli",
     "pcfgrasp.evaluation.cli",
     "pcfgrasp.bench",
+    "pcfgrasp.service.cli",
 )
 
 

@@ -5,6 +5,8 @@ Sub-commands, each in its own module with ``add_arguments(parser)`` and ``run(ar
 - ``pcfgrasp bench ops``: the point-cloud operators (:mod:`pcfgrasp.bench.ops`).
 - ``pcfgrasp bench models``: the networks per stage (:mod:`pcfgrasp.bench.models`).
 - ``pcfgrasp bench pipeline``: the whole planner per stage (:mod:`pcfgrasp.bench.pipeline`).
+- ``pcfgrasp bench serve``: the grasp service's reliability under load and faults
+  (:mod:`pcfgrasp.bench.serve`; needs the ``serve`` extra).
 
 Shared helpers: :func:`median_ms` (timing) and the text output of the tables: :class:`Column` and
 :func:`format_table` (fixed-width columns), :func:`format_values` (``"key value, key value"`` lines) and
@@ -26,6 +28,10 @@ _BENCHES: dict[str, tuple[str, str]] = {
     "pipeline": (
         "pcfgrasp.bench.pipeline",
         "end-to-end planner latency per stage vs a Contact-GraspNet-style run",
+    ),
+    "serve": (
+        "pcfgrasp.bench.serve",
+        "the grasp service over loopback: load, faults, soak, restart and shutdown",
     ),
 }
 

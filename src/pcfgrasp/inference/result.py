@@ -112,11 +112,10 @@ class PlanResult:
         """
         from pcfgrasp.inference.writers import write_results
 
-        meta = {"timings_ms": self.timings, **_jsonable(self.info), **dict(metadata or {})}
         written = write_results(
             out_dir, self.poses, self.scores, self.widths, final_scores=self.final_scores,
             contacts=self.contacts, T_robot_camera=self.T_robot_camera, name=name, formats=formats,
-            metadata=meta, openings=self.openings,
+            metadata=self._metadata(metadata), openings=self.openings,
         )
         cloud = Path(out_dir) / f"{name}_cloud.npz"
         arrays = {"points": self.points, "mean": self.mean}
@@ -125,6 +124,25 @@ class PlanResult:
         np.savez(cloud, **arrays)
         written["cloud"] = cloud
         return written
+
+    def document(self, metadata: Mapping[str, Any] | None = None) -> dict[str, Any]:
+        """The grasps as the JSON document :meth:`save` writes to ``<name>.json``
+        (:func:`pcfgrasp.inference.writers.grasps_document`), without writing anything.
+
+        Args:
+            metadata: extra JSON-serialisable entries of the document's ``metadata`` (after ``timings_ms``
+                and the scalar ``info`` entries, as :meth:`save` stores them).
+        """
+        from pcfgrasp.inference.writers import grasps_document
+
+        return grasps_document(
+            self.poses, self.scores, self.widths, final_scores=self.final_scores, contacts=self.contacts,
+            T_robot_camera=self.T_robot_camera, metadata=self._metadata(metadata), openings=self.openings,
+        )
+
+    def _metadata(self, metadata: Mapping[str, Any] | None) -> dict[str, Any]:
+        """The files' ``metadata``: the timings, the scalar ``info`` entries, then ``metadata``."""
+        return {"timings_ms": self.timings, **_jsonable(self.info), **dict(metadata or {})}
 
     def table(self, k: int = 10) -> str:
         """A text table of the ``k`` best grasps (camera-frame positions in metres, approach direction)."""

@@ -103,17 +103,10 @@ class ScenePlan:
         from pcfgrasp.inference.writers import write_results
 
         a = self.arrays()
-        meta = {
-            "timings_ms": self.timings,
-            "objects": {str(o): {"timings_ms": r.timings, **_jsonable(r.info)}
-                        for o, r in self.results.items()},
-            "skipped": {str(o): why for o, why in self.skipped.items()},
-            **dict(metadata or {}),
-        }
         written = write_results(
             out_dir, a["poses"], a["scores"], a["widths"], final_scores=a["final_scores"],
             contacts=a["contacts"], T_robot_camera=self.T_robot_camera, object_id=a["object_ids"], name=name,
-            formats=formats, metadata=meta, openings=a["openings"],
+            formats=formats, metadata=self._metadata(metadata), openings=a["openings"],
         )
         cloud = Path(out_dir) / f"{name}_cloud.npz"
         arrays: dict[str, np.ndarray] = {}
@@ -124,6 +117,33 @@ class ScenePlan:
         np.savez(cloud, **arrays)
         written["cloud"] = cloud
         return written
+
+    def document(self, metadata: Mapping[str, Any] | None = None) -> dict[str, Any]:
+        """The scene's grasps as the JSON document :meth:`save` writes to ``<name>.json``, grouped by object
+        id (:func:`pcfgrasp.inference.writers.grasps_document`), without writing anything.
+
+        Args:
+            metadata: extra JSON-serialisable entries of the document's ``metadata``.
+        """
+        from pcfgrasp.inference.writers import grasps_document
+
+        a = self.arrays()
+        return grasps_document(
+            a["poses"], a["scores"], a["widths"], final_scores=a["final_scores"], contacts=a["contacts"],
+            T_robot_camera=self.T_robot_camera, object_id=a["object_ids"], metadata=self._metadata(metadata),
+            openings=a["openings"],
+        )
+
+    def _metadata(self, metadata: Mapping[str, Any] | None) -> dict[str, Any]:
+        """The files' ``metadata``: the scene's timings, each object's timings and info, the skipped objects,
+        then ``metadata``."""
+        return {
+            "timings_ms": self.timings,
+            "objects": {str(o): {"timings_ms": r.timings, **_jsonable(r.info)}
+                        for o, r in self.results.items()},
+            "skipped": {str(o): why for o, why in self.skipped.items()},
+            **dict(metadata or {}),
+        }
 
 
 def plan_scene(

@@ -1,6 +1,7 @@
 """Writers of planner results (JSON, NPZ, GraspNet-API array), depth images and point clouds.
 
-Results (:func:`write_results`): a JSON file, an NPZ file and a GraspNet-API ``GraspGroup`` array
+Results (:func:`write_results`): a JSON file (the document of :func:`grasps_document`, which the grasp
+service also answers with), an NPZ file and a GraspNet-API ``GraspGroup`` array
 (:func:`pcfgrasp.inference.graspnet.poses_to_graspnet`); :func:`pcfgrasp.inference.readers.read_results`
 reads them back. Frames: ``camera`` is the OpenCV camera frame of the input (x right, y down, z forward),
 ``robot`` the robot base frame; gripper frame ACRONYM (origin at the hand base, +z approach, +x closing).
@@ -20,7 +21,7 @@ from pcfgrasp.geometry.grasp import GRIPPER_DEPTH, opening_from_width
 from pcfgrasp.geometry.transforms import matrix_to_quaternion
 from pcfgrasp.inference.graspnet import GRASPNET_DEPTH, poses_to_graspnet
 
-__all__ = ["write_depth_png", "write_pcd", "write_point_cloud", "write_results"]
+__all__ = ["grasps_document", "write_depth_png", "write_pcd", "write_point_cloud", "write_results"]
 
 PathLike = str | Path
 
@@ -105,6 +106,128 @@ def _pose_entry(T: np.ndarray) -> dict[str, Any]:
     }
 
 
+def _result_arrays(
+    poses: np.ndarray,
+    scores: np.ndarray,
+    widths: np.ndarray,
+    final_scores: np.ndarray | None,
+    contacts: np.ndarray | None,
+    T_robot_camera: np.ndarray | None,
+    object_id: int | np.ndarray,
+    openings: object,
+) -> dict[str, Any]:
+    """The validated float64 / int64 arrays of :func:`write_results` (see its Args), shared by the writers."""
+    poses = np.asarray(poses, dtype=np.float64)
+    if poses.ndim != 3 or poses.shape[1:] != (4, 4):
+        raise ValueError(f"poses: expected shape (M, 4, 4), got {poses.shape}")
+    m = len(poses)
+
+    def vec(x: object, nm: str, shape: tuple[int, ...]) -> np.ndarray:
+        arr = np.asarray(x, dtype=np.float64)
+        if arr.shape != shape:
+            raise ValueError(f"{nm}: expected shape {shape}, got {arr.shape}")
+        if not np.isfinite(arr).all():
+            raise ValueError(f"{nm}: contains NaN or inf")
+        return arr
+
+    if not np.isfinite(poses).all():
+        raise ValueError("poses: contains NaN or inf")
+    s = vec(scores, "scores", (m,))
+    w = vec(widths, "widths", (m,))
+    fs = s if final_scores is None else vec(final_scores, "final_scores", (m,))
+    c = None if contacts is None else vec(contacts, "contacts", (m, 3))
+    T = None if T_robot_camera is None else vec(T_robot_camera, "T_robot_camera", (4, 4))
+    if openings is None:
+        op = np.asarray(opening_from_width(w), dtype=np.float64)
+    else:
+        op = vec(openings, "openings", (m,))
+    ids = np.asarray(object_id)
+    if ids.dtype.kind not in "iu" or ids.shape not in ((), (m,)):
+        raise ValueError(f"object_id: expected an integer or ({m},) integers, got {ids!r}")
+    ids = np.broadcast_to(ids.astype(np.int64), (m,))
+    return {
+        "poses": poses, "scores": s, "widths": w, "final_scores": fs, "contacts": c, "T": T,
+        "openings": op, "ids": ids, "with_ids": bool(m and (ids >= 0).any()),
+        "poses_robot": None if T is None else T @ poses,
+    }
+
+
+def _document(a: Mapping[str, Any], meta: Mapping[str, Any]) -> dict[str, Any]:
+    """The JSON document of the arrays of :func:`_result_arrays` (layout: :func:`grasps_document`)."""
+    poses, poses_robot, c, ids = a["poses"], a["poses_robot"], a["contacts"], a["ids"]
+    grasps = []
+    for i in range(len(poses)):
+        g: dict[str, Any] = {
+            "rank": i,
+            "score": float(a["scores"][i]),
+            "final_score": float(a["final_scores"][i]),
+            "width": float(a["widths"][i]),
+            "opening": float(a["openings"][i]),
+            "camera": _pose_entry(poses[i]),
+        }
+        if a["with_ids"]:
+            g["object_id"] = int(ids[i])
+        if c is not None:
+            g["contact"] = c[i].tolist()
+        if poses_robot is not None:
+            g["robot"] = _pose_entry(poses_robot[i])
+        grasps.append(g)
+    doc: dict[str, Any] = {
+        "format": "pcfgrasp-grasps",
+        "version": 1,
+        "units": "metres",
+        "frames": {
+            "camera": "OpenCV camera frame of the input (x right, y down, z forward)",
+            "robot": "robot base frame (only with T_robot_camera)",
+            "gripper": "ACRONYM Panda: origin at the hand base, +z approach, +x closing; "
+            f"finger pads at z = {GRIPPER_DEPTH}",
+        },
+        "quaternion_order": "xyzw",
+        "T_robot_camera": None if a["T"] is None else a["T"].tolist(),
+        "metadata": dict(meta),
+        "grasps": grasps,
+    }
+    if a["with_ids"]:
+        first: dict[int, list[int]] = {}
+        for i, o in enumerate(ids.tolist()):
+            first.setdefault(o, [i, 0])[1] += 1
+        doc["objects"] = {str(o): {"first": f, "count": n} for o, (f, n) in first.items()}
+    return doc
+
+
+def grasps_document(
+    poses: np.ndarray,
+    scores: np.ndarray,
+    widths: np.ndarray,
+    *,
+    final_scores: np.ndarray | None = None,
+    contacts: np.ndarray | None = None,
+    T_robot_camera: np.ndarray | None = None,
+    object_id: int | np.ndarray = -1,
+    metadata: Mapping[str, Any] | None = None,
+    openings: object = None,
+) -> dict[str, Any]:
+    """The JSON document that :func:`write_results` writes as ``<name>.json``, as a dict.
+
+    Layout: ``format`` ("pcfgrasp-grasps"), ``version`` (1), ``units``, ``frames``, ``quaternion_order``
+    ("xyzw"), ``T_robot_camera`` ((4, 4) nested lists or ``None``), ``metadata`` and ``grasps``, one entry per
+    grasp in rank order with ``rank``, ``score``, ``final_score``, ``width`` and ``opening`` (metres),
+    ``camera`` (``pose`` 4x4, ``position`` (3,), ``quaternion_xyzw`` (4,)), and where they apply ``contact``
+    (camera frame), ``robot`` (the same pose entry in the robot base frame) and ``object_id``; scene results
+    add ``objects`` (``{id: {"first": i, "count": n}}``). Every value is a plain JSON number, string, list or
+    dict (no NaN: non-finite arrays are refused).
+
+    Args:
+        poses, scores, widths, final_scores, contacts, T_robot_camera, object_id, metadata, openings: as
+            :func:`write_results`.
+
+    Returns:
+        The document (``json.dumps(doc, allow_nan=False)`` serialises it).
+    """
+    a = _result_arrays(poses, scores, widths, final_scores, contacts, T_robot_camera, object_id, openings)
+    return _document(a, metadata or {})
+
+
 def write_results(
     out_dir: PathLike,
     poses: np.ndarray,
@@ -145,108 +268,43 @@ def write_results(
             :meth:`PlanResult.save <pcfgrasp.inference.result.PlanResult.save>` passes the planner's own.
 
     Returns:
-        ``{format: path}`` of the files written.
+        ``{format: path}`` of the files written. The JSON file is :func:`grasps_document`'s document.
     """
-    poses = np.asarray(poses, dtype=np.float64)
-    if poses.ndim != 3 or poses.shape[1:] != (4, 4):
-        raise ValueError(f"poses: expected shape (M, 4, 4), got {poses.shape}")
-    m = len(poses)
-
-    def vec(x: object, nm: str, shape: tuple[int, ...]) -> np.ndarray:
-        arr = np.asarray(x, dtype=np.float64)
-        if arr.shape != shape:
-            raise ValueError(f"{nm}: expected shape {shape}, got {arr.shape}")
-        if not np.isfinite(arr).all():
-            raise ValueError(f"{nm}: contains NaN or inf")
-        return arr
-
-    if not np.isfinite(poses).all():
-        raise ValueError("poses: contains NaN or inf")
-    s = vec(scores, "scores", (m,))
-    w = vec(widths, "widths", (m,))
-    fs = s if final_scores is None else vec(final_scores, "final_scores", (m,))
-    c = None if contacts is None else vec(contacts, "contacts", (m, 3))
-    T = None if T_robot_camera is None else vec(T_robot_camera, "T_robot_camera", (4, 4))
+    a = _result_arrays(poses, scores, widths, final_scores, contacts, T_robot_camera, object_id, openings)
     unknown = set(formats) - {"json", "npz", "graspnet"}
     if unknown:
         raise ValueError(f"formats: unknown {sorted(unknown)} (expected json, npz, graspnet)")
-    if openings is None:
-        openings = np.asarray(opening_from_width(w), dtype=np.float64)
-    else:
-        openings = vec(openings, "openings", (m,))
-    ids = np.asarray(object_id)
-    if ids.dtype.kind not in "iu" or ids.shape not in ((), (m,)):
-        raise ValueError(f"object_id: expected an integer or ({m},) integers, got {ids!r}")
-    ids = np.broadcast_to(ids.astype(np.int64), (m,))
-    with_ids = bool(m and (ids >= 0).any())
-    poses_robot = None if T is None else T @ poses
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     written: dict[str, Path] = {}
     meta = dict(metadata or {})
 
     if "json" in formats:
-        grasps = []
-        for i in range(m):
-            g: dict[str, Any] = {
-                "rank": i,
-                "score": float(s[i]),
-                "final_score": float(fs[i]),
-                "width": float(w[i]),
-                "opening": float(openings[i]),
-                "camera": _pose_entry(poses[i]),
-            }
-            if with_ids:
-                g["object_id"] = int(ids[i])
-            if c is not None:
-                g["contact"] = c[i].tolist()
-            if poses_robot is not None:
-                g["robot"] = _pose_entry(poses_robot[i])
-            grasps.append(g)
-        doc = {
-            "format": "pcfgrasp-grasps",
-            "version": 1,
-            "units": "metres",
-            "frames": {
-                "camera": "OpenCV camera frame of the input (x right, y down, z forward)",
-                "robot": "robot base frame (only with T_robot_camera)",
-                "gripper": "ACRONYM Panda: origin at the hand base, +z approach, +x closing; "
-                f"finger pads at z = {GRIPPER_DEPTH}",
-            },
-            "quaternion_order": "xyzw",
-            "T_robot_camera": None if T is None else T.tolist(),
-            "metadata": meta,
-            "grasps": grasps,
-        }
-        if with_ids:
-            first = {}
-            for i, o in enumerate(ids.tolist()):
-                first.setdefault(o, [i, 0])[1] += 1
-            doc["objects"] = {str(o): {"first": f, "count": n} for o, (f, n) in first.items()}
         path = out / f"{name}.json"
-        path.write_text(json.dumps(doc, indent=1, allow_nan=False))
+        path.write_text(json.dumps(_document(a, meta), indent=1, allow_nan=False))
         written["json"] = path
     if "npz" in formats:
         arrays: dict[str, np.ndarray] = {
-            "poses_camera": poses,
-            "scores": s,
-            "final_scores": fs,
-            "widths": w,
-            "openings": openings,
+            "poses_camera": a["poses"],
+            "scores": a["scores"],
+            "final_scores": a["final_scores"],
+            "widths": a["widths"],
+            "openings": a["openings"],
             "metadata_json": np.array(json.dumps(meta)),
         }
-        if with_ids:
-            arrays["object_ids"] = np.array(ids)
-        if c is not None:
-            arrays["contacts"] = c
-        if T is not None:
-            arrays["T_robot_camera"] = T
-            arrays["poses_robot"] = poses_robot  # type: ignore[assignment]
+        if a["with_ids"]:
+            arrays["object_ids"] = np.array(a["ids"])
+        if a["contacts"] is not None:
+            arrays["contacts"] = a["contacts"]
+        if a["T"] is not None:
+            arrays["T_robot_camera"] = a["T"]
+            arrays["poses_robot"] = a["poses_robot"]
         path = out / f"{name}.npz"
         np.savez(path, **arrays)
         written["npz"] = path
     if "graspnet" in formats:
         path = out / f"{name}_graspnet.npy"
-        np.save(path, poses_to_graspnet(poses, openings, fs, depth=graspnet_depth, object_ids=ids))
+        np.save(path, poses_to_graspnet(a["poses"], a["openings"], a["final_scores"], depth=graspnet_depth,
+                                        object_ids=a["ids"]))
         written["graspnet"] = path
     return written
