@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 from pcfgrasp.data.generate import BACKENDS, LABELLERS, NOISE_MODELS, STAGES, GenerateConfig
@@ -139,5 +140,7 @@ def _inspect(args: argparse.Namespace) -> int:
             print("  per category:", ", ".join(f"{k} {v:.0f}" for k, v in pp["per_category"].items()))
         if stats.get("skipped"):
             print(f"skipped objects: {len(stats['skipped'])}")
-    print(f"picture: {png}" + (f", labels per resting pose: {poses_png}" if poses_png else ""))
+    # with --json, stdout is the JSON document alone
+    print(f"picture: {png}" + (f", labels per resting pose: {poses_png}" if poses_png else ""),
+          file=sys.stderr if args.json else sys.stdout)
     return 0
