@@ -394,7 +394,7 @@ def test_pipeline_bench_runs(capsys, tmp_path) -> None:
     assert pipeline.run(args) == 0
     text = capsys.readouterr().out
     assert "pcf-grasp" in text and "cgn-style 1500/600" in text and "ratio" in text
-    rows = json.loads(out.read_text())
+    rows = json.loads(out.read_text())["pipeline"]
     assert [r["pipeline"] for r in rows] == ["pcf-grasp", "cgn-style 1500/600"]
     assert set(rows[0]["ms"]) == {*pipeline.COLUMNS, "min_total"}
     assert "completion" not in rows[1]["ms"] and rows[1]["ratio"] > 0

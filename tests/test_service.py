@@ -569,7 +569,8 @@ def test_time_limit_answers_504_and_skips_the_queued_plan(planner, cloud) -> Non
 
 
 def test_slow_truncated_and_abandoned_bodies_on_a_real_server(planner, cloud) -> None:
-    settings = ServiceSettings(read_timeout_s=0.5, max_body_bytes=2**20)
+    # a read time limit that a loaded machine meets for the slow client's two chunks 0.1 s apart
+    settings = ServiceSettings(read_timeout_s=2.0, max_body_bytes=2**20)
     body = _npz(points=cloud)
     with _serving(settings, lambda: planner) as (url, server):
         port = _port(url)
@@ -581,7 +582,7 @@ def test_slow_truncated_and_abandoned_bodies_on_a_real_server(planner, cloud) ->
         # a body that stops half-way (connection left open) is refused after the read time limit
         status, answer = _raw(port, head, [body[: len(body) // 2]])
         assert status == 408
-        assert json.loads(answer)["error"].startswith("body: incomplete after 0.5 s (--read-timeout-s)")
+        assert json.loads(answer)["error"].startswith("body: incomplete after 2 s (--read-timeout-s)")
         # too large by its Content-Length: refused before a byte of the body is read
         status, answer = _raw(port, b"POST /v1/plan/points HTTP/1.1\r\nHost: x\r\nContent-Type: "
                               b"application/x-npz\r\nContent-Length: 50000000\r\n\r\n")

@@ -66,7 +66,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         )
         p.add_argument("--weights-dir", default=None, help="folder with <name>_grasp.safetensors weights")
         p.set_defaults(func=_run, experiment=name)
-    m = sub.add_parser("methods", help="list the methods and whether their weights are installed")
+    m = sub.add_parser("methods", help="list the methods and whether they can run here (weights, peers)")
     m.set_defaults(func=_methods)
     parser.set_defaults(func=lambda args: parser.print_help() or 0)
 
@@ -108,5 +108,5 @@ def _methods(args: argparse.Namespace) -> int:
 
     for name, spec in METHODS.items():
         ok, why = method_available(name)
-        print(f"{name:18s} {spec.description}{'' if ok else '  [' + why + ']'}")
+        print(f"{name:18s} {spec.description}{'' if ok else '  [unavailable: ' + why + ']'}")
     return 0

@@ -6,7 +6,8 @@ folder):
 
 - ``table1``: the ten test categories x N trials, camera opposite the robot; methods ``pcf`` (the full
   method: PCF network + score filter), ``pointnet`` (the Contact-GraspNet-like baseline), ``on_completion``
-  and ``antipodal`` (non-learned floor).
+  and ``antipodal`` (non-learned floor), and ``cgn`` (Contact-GraspNet trained on ACRONYM, the peer package
+  cgn-pytorch: :mod:`pcfgrasp.peers.cgn`) where it is installed.
 - ``table3``: the ablation: ``pcf`` with and without the score filter, ``pointnet`` with and without it,
   ``on_completion``.
 - ``cameras``: the three camera placements (Fig. 10/12): success and out-of-workspace (unreachable)
@@ -25,6 +26,10 @@ its own cameras, categories, trial range and methods.
 Every method uses the planner's collision filter against the observed scene (the table included): the
 training labels know nothing of the table, and a grasp through the table is not a fair test of any
 method. Disable with ``collision_filter=False``.
+
+Peer methods (``cgn``, ``cgn_local``) need packages that pcfgrasp does not install
+(``scripts/install_peers.sh``): :data:`PEER_DEFAULTS` joins the default lists only where they are
+available, and asking for one explicitly where it is not is an error (:func:`run_experiment`).
 """
 
 from __future__ import annotations
@@ -53,8 +58,10 @@ from pcfgrasp.inference.scene import plan_scene
 __all__ = [
     "EXPERIMENTS",
     "METHODS",
+    "PEER_DEFAULTS",
     "ExperimentConfig",
     "MethodSpec",
+    "default_methods",
     "run_clutter_round",
     "run_experiment",
     "run_trial",
@@ -70,10 +77,12 @@ class MethodSpec:
         name: its name in tables.
         kind: ``"network"`` (a :class:`~pcfgrasp.inference.planner.GraspPlanner` with shipped weights),
             ``"antipodal"`` (the geometric baseline), ``"oracle"``
-            (:class:`~pcfgrasp.evaluation.oracle.OraclePlanner`: the object's own labels in its true pose)
-            or ``"random"`` (untrained random network: harness tests only).
+            (:class:`~pcfgrasp.evaluation.oracle.OraclePlanner`: the object's own labels in its true pose),
+            ``"cgn"`` (:class:`~pcfgrasp.peers.cgn.CGNPlanner`: Contact-GraspNet from the peer package
+            cgn-pytorch, where installed) or ``"random"`` (untrained random network: harness tests only).
         weights: shipped weights name (``pcfgrasp/weights/<weights>_grasp.safetensors``) or, for
-            ``"random"``, the variant.
+            ``"random"``, the variant, or, for ``"cgn"``, what the network sees (``CGNPlanner``'s
+            ``region``: ``"scene"`` or ``"local"``).
         score_filter: apply the paper's score filter (METHOD.md section 4).
         reachability: apply the planner's IK reachability filter (beyond the paper).
         description: one line for the tables.
@@ -118,6 +127,14 @@ METHODS: dict[str, MethodSpec] = {
         ),
         MethodSpec("antipodal_scf", "antipodal", "", True, False, "geometric baseline + score filter"),
         MethodSpec("oracle", "oracle", "", False, False, "label grasps of the true resting pose (ceiling)"),
+        MethodSpec(
+            "cgn", "cgn", "scene", False, False,
+            "Contact-GraspNet (cgn-pytorch, trained on ACRONYM), whole scene, no score filter",
+        ),
+        MethodSpec(
+            "cgn_local", "cgn", "local", False, False,
+            "Contact-GraspNet on the target's local region (its --local_regions), no score filter",
+        ),
         MethodSpec("random_pcf", "random", "pcf", True, False, "UNTRAINED random PCF network (tests)"),
     )
 }
@@ -129,7 +146,16 @@ EXPERIMENTS: dict[str, tuple[str, ...]] = {
     "cameras": ("pcf", "pcf_noscf", "pointnet_scf", "pointnet", "pcf_reach", "pcf_noscf_reach"),
     "clutter": ("pcf", "pointnet", "antipodal"),
 }
+#: Peer methods added to an experiment's default methods where they are available (``method_available``).
+PEER_DEFAULTS: dict[str, tuple[str, ...]] = {"table1": ("cgn",), "cameras": ("cgn",), "clutter": ("cgn",)}
 CLUTTER_SCENARIOS: tuple[str, ...] = ("shelter", "close")
+
+
+def default_methods(experiment: str, weights_dir: str | None = None) -> tuple[str, ...]:
+    """An experiment's default methods: :data:`EXPERIMENTS`, plus its :data:`PEER_DEFAULTS` that can run
+    here."""
+    peers = tuple(m for m in PEER_DEFAULTS.get(experiment, ()) if method_available(m, weights_dir)[0])
+    return EXPERIMENTS[experiment] + peers
 
 
 @dataclass(frozen=True)
@@ -138,7 +164,7 @@ class ExperimentConfig:
 
     Attributes:
         experiment: one of :data:`EXPERIMENTS`.
-        methods: method names (:data:`METHODS`); default the experiment's.
+        methods: method names (:data:`METHODS`); default the experiment's (:func:`default_methods`).
         categories: object categories (default the paper's ten test categories).
         trials: trials per category (paper: 50) or, for ``clutter``, rounds per scenario.
         cameras: camera placements (``cameras`` experiment: all three; else ``("opposite",)``).
@@ -183,7 +209,7 @@ class ExperimentConfig:
         if self.experiment not in EXPERIMENTS:
             raise ValueError(f"experiment: expected one of {tuple(EXPERIMENTS)}, got {self.experiment!r}")
         defaults = {
-            "methods": EXPERIMENTS[self.experiment],
+            "methods": () if self.methods else default_methods(self.experiment, self.weights_dir),
             "cameras": CAMERA_PLACEMENTS if self.experiment == "cameras" else ("opposite",),
         }
         for name, allowed in (
@@ -246,10 +272,11 @@ def make_planner(
     """The planner of a method (cached per process): an object with ``plan(depth=, K=, segmap=, ...)``.
 
     ``opening``, ``closing_min_points`` and ``collision_hand`` are the network planners' ``PlannerConfig``
-    fields (the antipodal baseline ignores them).
+    fields (the antipodal baseline ignores them); the ``cgn`` planners take the same ``PlannerConfig``.
 
     Raises:
         pcfgrasp.models.pretrained.WeightsNotFoundError: a network method whose weights are not installed.
+        pcfgrasp.peers.cgn.PeerUnavailableError: a ``cgn`` method whose package is not installed.
     """
     key = (spec.name, weights_dir, collision, opening, closing_min_points, collision_hand)
     if key in _PLANNERS:
@@ -260,7 +287,6 @@ def make_planner(
         planner = AntipodalPlanner(score_filter=spec.score_filter)
     else:
         from pcfgrasp.inference.config import PlannerConfig
-        from pcfgrasp.inference.planner import GraspPlanner
 
         cfg = PlannerConfig(
             precision="auto",
@@ -271,17 +297,28 @@ def make_planner(
             closing_min_points=closing_min_points,
             collision_hand=collision_hand,
         )
-        if spec.kind == "random":
-            planner = GraspPlanner.random_init("compact", spec.weights, seed=0, config=cfg)
+        if spec.kind == "cgn":
+            from pcfgrasp.peers.cgn import CGNPlanner
+
+            planner = CGNPlanner(cfg, region=spec.weights)
         else:
-            planner = GraspPlanner.from_pretrained(spec.weights, config=cfg, weights_dir=weights_dir)
+            from pcfgrasp.inference.planner import GraspPlanner
+
+            if spec.kind == "random":
+                planner = GraspPlanner.random_init("compact", spec.weights, seed=0, config=cfg)
+            else:
+                planner = GraspPlanner.from_pretrained(spec.weights, config=cfg, weights_dir=weights_dir)
     _PLANNERS[key] = planner
     return planner
 
 
 def method_available(name: str, weights_dir: str | None = None) -> tuple[bool, str]:
-    """Whether a method can run here, and why not."""
+    """Whether a method can run here, and why not (one line: what is missing and what to run)."""
     spec = METHODS[name]
+    if spec.kind == "cgn":
+        from pcfgrasp.peers.cgn import cgn_available
+
+        return cgn_available()
     if spec.kind != "network":
         return True, ""
     from pcfgrasp.models.pretrained import pretrained_paths
@@ -292,7 +329,8 @@ def method_available(name: str, weights_dir: str | None = None) -> tuple[bool, s
 
 def method_fingerprint(name: str, weights_dir: str | None = None) -> str:
     """A short id of what a method runs: for a network method, the SHA-256 (12 hex digits) of its grasp
-    weights file and of the completion weights it shares; ``"<kind>"`` otherwise.
+    weights file and of the completion weights it shares; for a ``cgn`` method, of its checkpoint, the
+    cgn-pytorch and wrapper versions and its region; ``"<kind>"`` otherwise.
 
     Every trial record carries it, and a resumed run only reuses the records whose id matches, so trials
     of earlier weights are rerun rather than mixed into the new results.
@@ -304,6 +342,14 @@ def method_fingerprint(name: str, weights_dir: str | None = None) -> str:
 
         key = repr((ORACLE_VERSION, ContextLabelConfig()))
         return "oracle:" + hashlib.sha256(key.encode()).hexdigest()[:12]
+    if spec.kind == "cgn":  # the checkpoint, the package and the wrapper decide its grasps
+        from pcfgrasp.peers.cgn import CGN_VERSION, WRAPPER_VERSION, cgn_checkpoint
+
+        ckpt = cgn_checkpoint()
+        h = hashlib.sha256(repr((CGN_VERSION, WRAPPER_VERSION, spec.weights)).encode())
+        if ckpt is not None and ckpt.is_file():
+            h.update(ckpt.read_bytes())
+        return h.hexdigest()[:12]
     if spec.kind != "network":
         return f"{spec.kind}:{spec.weights}" if spec.weights else spec.kind
     from pcfgrasp.models.pretrained import pretrained_paths
@@ -567,6 +613,10 @@ def run_experiment(
 
     Returns:
         The summary dict (see :func:`summarise`).
+
+    Raises:
+        ValueError: a peer method (``cgn``, ``cgn_local``) that cannot run here (its package is missing);
+            the message says what to install.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -576,6 +626,8 @@ def run_experiment(
         ok, why = method_available(m, config.weights_dir)
         if ok:
             methods.append(m)
+        elif METHODS[m].kind == "cgn":  # a peer is only in a run that asked for it: say so, do not skip
+            raise ValueError(f"methods: {m} is unavailable here: {why}")
         else:
             unavailable[m] = why
             log(f"skipping method {m}: {why}")

@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Iterable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -77,7 +78,10 @@ from pcfgrasp.models.pretrained import (
 from pcfgrasp.observation import Observation
 from pcfgrasp.validation import check_int, check_rigid
 
-__all__ = ["STAGES", "UNTRAINED_NOTE", "GraspPlanner", "lazy_select", "load_planner"]
+__all__ = [
+    "STAGES", "UNTRAINED_NOTE", "FilteredGrasps", "GraspPlanner", "collision_scene", "filter_and_select",
+    "lazy_select", "load_planner",
+]
 
 #: Stages timed by :meth:`GraspPlanner.plan` (milliseconds in :attr:`PlanResult.timings`).
 STAGES: tuple[str, ...] = (
@@ -433,13 +437,7 @@ class GraspPlanner:
         T = obs.T_robot_camera
         pre = cfg.preprocess
         obj = obs.object_points(pre.z_range, pre.min_points)
-        scene = None
-        if cfg.collision or obs.scene_points is not None:
-            # only the scene a hand grasping the object can touch (a big frame is mostly elsewhere)
-            finite = obj[np.all(np.isfinite(obj), axis=1)] if obj.dtype.kind == "f" else obj
-            reach = hand_reach(cfg.collision_approach, cfg.collision_margin)
-            scene = obs.scene_cloud(pre.z_range, around=finite if len(finite) else None, radius=reach,
-                                    max_points=cfg.collision_max_points)
+        scene = collision_scene(obs, cfg, obj)
         t_in = time.perf_counter()
         timings["input"] = (t_in - t_start) * 1e3
         result = self._plan_points(obj, T, scene, k, timings, t_in)
@@ -479,27 +477,10 @@ class GraspPlanner:
         contacts_all = out["points"].cpu().double().numpy() + mean
         widths_all = out["width"].cpu().double().numpy()
         predicted_all = out["opening"].cpu().double().numpy()
-        openings_all = predicted_all
-        checked: tuple[np.ndarray, ...] = (predicted_all,)
-        if cfg.opening in ("full", "auto"):
-            # the hand opens fully, and the collision filter checks it both fully open (what the robot
-            # does) and at the predicted opening (the object fits the network's grasp); "auto" falls back
-            # to the predicted opening where only that one is free (the check writes into openings_all)
-            openings_all = np.full_like(predicted_all, MAX_OPENING)
-            checked = (predicted_all, openings_all)
-        final_all = scores_all
-        if T is not None and cfg.score_filter:
-            final_all = score_filter(poses_all, scores_all, T, cfg.robot_base_xy, cfg.score_position)
-        poses_robot_all = None if T is None else T @ poses_all
-
-        if cfg.collision and scene is None:
-            scene = obj
-        if cfg.collision and scene is not None and len(scene) > cfg.collision_max_points:
-            rng = np.random.default_rng([cfg.seed, 0xC011])
-            scene = scene[rng.choice(len(scene), size=cfg.collision_max_points, replace=False)]
-        idx, joints, stats = self._select_and_filter(
-            final_all, contacts_all, poses_all, checked, poses_robot_all, scene, k, obj, openings_all
-        )
+        sel = filter_and_select(cfg, poses_all, scores_all, contacts_all, predicted_all, T, scene, obj, k,
+                                ik=self._solver)
+        idx, joints, stats = sel.indices, sel.joints, sel.stats
+        openings_all, final_all, poses_robot_all = sel.openings, sel.final_scores, sel.poses_robot
         completion = out["completion"]
         result = PlanResult(
             poses=poses_all[idx],
@@ -534,66 +515,182 @@ class GraspPlanner:
             self._ik = PandaIK()
         return self._ik
 
-    def _select_and_filter(
-        self,
-        final: np.ndarray,
-        contacts: np.ndarray,
-        poses: np.ndarray,
-        openings: tuple[np.ndarray, ...],
-        poses_robot: np.ndarray | None,
-        scene: np.ndarray | None,
-        k: int,
-        obj: np.ndarray | None = None,
-        commanded: np.ndarray | None = None,
-    ) -> tuple[np.ndarray, np.ndarray | None, dict[str, int]]:
-        """Spread-out top-k with the lazy closing / collision / reachability filters (module docstring).
 
-        ``openings``: the (N,) finger openings the collision filter checks; a grasp must be free at each.
-        ``obj`` (P, 3) and ``commanded`` (N,): the object points and the openings the closing filter checks.
-        """
-        cfg = self.config
-        joints = np.zeros((len(final), 7)) if cfg.reachability else None
-        counts = {"n_collisions": 0, "n_unreachable": 0, "n_empty": 0}
-        closing = cfg.closing_min_points > 0 and obj is not None and commanded is not None
-        auto = cfg.opening == "auto"
+# ------------------------------------------------------------------- post-processing shared by planners
 
-        def check(todo: np.ndarray) -> np.ndarray:
-            ok = np.ones(len(todo), dtype=bool)
-            if closing:
-                assert obj is not None and commanded is not None
-                ok = closing_filter(poses[todo], commanded[todo], obj, cfg.closing_min_points)
-                counts["n_empty"] += int((~ok).sum())
-            if cfg.collision and scene is not None and len(scene) and ok.any():
-                free = ok.copy()
-                for j, op in enumerate(openings):
-                    if free.any():
-                        sub = todo[free]
-                        passed = collision_filter(poses[sub], op[sub], scene, cfg.collision_approach,
-                                                  cfg.collision_margin, cfg.collision_min_points,
-                                                  hand_model=cfg.collision_hand)
-                        if auto and j == len(openings) - 1 and commanded is not None:
-                            # "auto": where the fully open hand collides, open to the predicted opening
-                            commanded[sub[~passed]] = openings[0][sub[~passed]]
-                            passed[:] = True
-                        free[free] = passed
-                counts["n_collisions"] += int((ok & ~free).sum())
-                ok &= free
-            if cfg.reachability and ok.any():
-                assert poses_robot is not None and joints is not None
-                sub = todo[ok]
-                reach, info = reachability_filter(poses_robot[sub], cfg.pregrasp_offset, ik=self._solver())
-                joints[sub] = info["joints_grasp"]
-                counts["n_unreachable"] += int((~reach).sum())
-                ok[np.flatnonzero(ok)[~reach]] = False
-            return ok
 
-        lazy = cfg.collision or cfg.reachability or closing
-        chosen, n_checked = lazy_select(
-            final, contacts, k, check if lazy else None, cfg.max_filter_checks, cfg.score_threshold,
-            cfg.min_distance, cfg.max_spread, cfg.fill_threshold,
-        )
-        stats = {"n_checked": n_checked, **counts}
-        return chosen, (None if joints is None else joints[chosen]), stats
+def collision_scene(observation: Observation, config: PlannerConfig, obj: np.ndarray) -> np.ndarray | None:
+    """The part of the observed scene the collision filter checks for grasps on ``obj`` (camera frame).
+
+    The observation's ``scene_points``, else every valid depth pixel in ``config.preprocess.z_range``
+    (every ``s``-th pixel row and column, ``config.collision_max_points``), cropped to what a hand
+    grasping ``obj`` can touch (:func:`~pcfgrasp.inference.filters.hand_reach` of its bounding box);
+    ``None`` when the collision filter is off and no ``scene_points`` are given, or for point input
+    without a scene.
+
+    Args:
+        observation: the planner's input.
+        config: the collision filter's settings (``collision``, ``collision_approach``,
+            ``collision_margin``, ``collision_max_points``) and the depth window.
+        obj: (N, 3) the target's points, camera frame, metres.
+
+    Returns:
+        (P, 3) camera-frame scene points in metres, or ``None``.
+    """
+    if not (config.collision or observation.scene_points is not None):
+        return None
+    # only the scene a hand grasping the object can touch (a big frame is mostly elsewhere)
+    finite = obj[np.all(np.isfinite(obj), axis=1)] if obj.dtype.kind == "f" else obj
+    reach = hand_reach(config.collision_approach, config.collision_margin)
+    return observation.scene_cloud(config.preprocess.z_range, around=finite if len(finite) else None,
+                                   radius=reach, max_points=config.collision_max_points)
+
+
+@dataclass
+class FilteredGrasps:
+    """What :func:`filter_and_select` chose among ``N`` candidate grasps.
+
+    Attributes:
+        indices: (M,) int64 indices of the chosen candidates, best first (``M <= k``).
+        final_scores: (N,) final scores of every candidate (the score filter's, or the scores).
+        openings: (N,) commanded openings of every candidate, metres (the opening policy's; with
+            ``opening="auto"`` the checked candidates that only fit at the predicted opening have it).
+        poses_robot: (N, 4, 4) every candidate in the robot base frame, or ``None`` without a transform.
+        joints: (M, 7) Panda joint angles of the chosen grasps (radians) when the reachability filter
+            ran, else ``None``.
+        stats: ``n_checked``, ``n_collisions``, ``n_unreachable``, ``n_empty``.
+    """
+
+    indices: np.ndarray
+    final_scores: np.ndarray
+    openings: np.ndarray
+    poses_robot: np.ndarray | None
+    joints: np.ndarray | None
+    stats: dict[str, int]
+
+
+def filter_and_select(
+    config: PlannerConfig,
+    poses: np.ndarray,
+    scores: np.ndarray,
+    contacts: np.ndarray,
+    predicted: np.ndarray,
+    T_robot_camera: np.ndarray | None,
+    scene: np.ndarray | None,
+    obj: np.ndarray | None,
+    k: int,
+    ik: Callable[[], PandaIK] | None = None,
+) -> FilteredGrasps:
+    """The planner's post-processing of candidate grasps (steps 7 and 8 of ``docs/architecture.md``).
+
+    The opening policy (``config.opening``: which openings are commanded and which the collision filter
+    checks), the score filter (with a ``T_robot_camera`` and ``config.score_filter``), then the spread-out
+    top-k with the lazy closing, collision and reachability filters (:func:`lazy_select`). Any planner
+    with candidate grasps in the camera frame can call it, so that every method passes the same filters.
+
+    Args:
+        config: the planner settings (selection, opening, filters, ``seed`` of the scene subsampling).
+        poses: (N, 4, 4) candidate gripper poses, camera frame (ACRONYM Panda gripper frame).
+        scores: (N,) their grasp scores.
+        contacts: (N, 3) their contact points, camera frame (the spread-out selection spaces them).
+        predicted: (N,) predicted openings ``min(width + 0.005, 0.08)``, metres.
+        T_robot_camera: (4, 4) camera pose in the robot base frame, or ``None``.
+        scene: (P, 3) collision scene, camera frame (:func:`collision_scene`); ``None``: the object
+            points when the collision filter is on.
+        obj: (Q, 3) the target's observed points, camera frame (closing filter, fallback scene).
+        k: at most this many grasps.
+        ik: returns the Panda IK solver for the reachability filter (called only when it runs).
+
+    Returns:
+        A :class:`FilteredGrasps`.
+    """
+    cfg = config
+    openings_all = predicted
+    checked: tuple[np.ndarray, ...] = (predicted,)
+    if cfg.opening in ("full", "auto"):
+        # the hand opens fully, and the collision filter checks it both fully open (what the robot
+        # does) and at the predicted opening (the object fits the network's grasp); "auto" falls back
+        # to the predicted opening where only that one is free (the check writes into openings_all)
+        openings_all = np.full_like(predicted, MAX_OPENING)
+        checked = (predicted, openings_all)
+    final_all = scores
+    if T_robot_camera is not None and cfg.score_filter:
+        final_all = score_filter(poses, scores, T_robot_camera, cfg.robot_base_xy, cfg.score_position)
+    poses_robot_all = None if T_robot_camera is None else T_robot_camera @ poses
+
+    if cfg.collision and scene is None:
+        scene = obj
+    if cfg.collision and scene is not None and len(scene) > cfg.collision_max_points:
+        rng = np.random.default_rng([cfg.seed, 0xC011])
+        scene = scene[rng.choice(len(scene), size=cfg.collision_max_points, replace=False)]
+    idx, joints, stats = _lazy_filters(
+        cfg, final_all, contacts, poses, checked, poses_robot_all, scene, k, obj, openings_all, ik
+    )
+    return FilteredGrasps(idx, final_all, openings_all, poses_robot_all, joints, stats)
+
+
+def _lazy_filters(
+    cfg: PlannerConfig,
+    final: np.ndarray,
+    contacts: np.ndarray,
+    poses: np.ndarray,
+    openings: tuple[np.ndarray, ...],
+    poses_robot: np.ndarray | None,
+    scene: np.ndarray | None,
+    k: int,
+    obj: np.ndarray | None = None,
+    commanded: np.ndarray | None = None,
+    ik: Callable[[], PandaIK] | None = None,
+) -> tuple[np.ndarray, np.ndarray | None, dict[str, int]]:
+    """Spread-out top-k with the lazy closing / collision / reachability filters (module docstring).
+
+    ``openings``: the (N,) finger openings the collision filter checks; a grasp must be free at each.
+    ``obj`` (P, 3) and ``commanded`` (N,): the object points and the openings the closing filter checks.
+    ``ik``: returns the IK solver (a new one per call when ``None``).
+    """
+    joints = np.zeros((len(final), 7)) if cfg.reachability else None
+    counts = {"n_collisions": 0, "n_unreachable": 0, "n_empty": 0}
+    closing = cfg.closing_min_points > 0 and obj is not None and commanded is not None
+    auto = cfg.opening == "auto"
+
+    def check(todo: np.ndarray) -> np.ndarray:
+        ok = np.ones(len(todo), dtype=bool)
+        if closing:
+            assert obj is not None and commanded is not None
+            ok = closing_filter(poses[todo], commanded[todo], obj, cfg.closing_min_points)
+            counts["n_empty"] += int((~ok).sum())
+        if cfg.collision and scene is not None and len(scene) and ok.any():
+            free = ok.copy()
+            for j, op in enumerate(openings):
+                if free.any():
+                    sub = todo[free]
+                    passed = collision_filter(poses[sub], op[sub], scene, cfg.collision_approach,
+                                              cfg.collision_margin, cfg.collision_min_points,
+                                              hand_model=cfg.collision_hand)
+                    if auto and j == len(openings) - 1 and commanded is not None:
+                        # "auto": where the fully open hand collides, open to the predicted opening
+                        commanded[sub[~passed]] = openings[0][sub[~passed]]
+                        passed[:] = True
+                    free[free] = passed
+            counts["n_collisions"] += int((ok & ~free).sum())
+            ok &= free
+        if cfg.reachability and ok.any():
+            assert poses_robot is not None and joints is not None
+            sub = todo[ok]
+            reach, info = reachability_filter(poses_robot[sub], cfg.pregrasp_offset,
+                                              ik=None if ik is None else ik())
+            joints[sub] = info["joints_grasp"]
+            counts["n_unreachable"] += int((~reach).sum())
+            ok[np.flatnonzero(ok)[~reach]] = False
+        return ok
+
+    lazy = cfg.collision or cfg.reachability or closing
+    chosen, n_checked = lazy_select(
+        final, contacts, k, check if lazy else None, cfg.max_filter_checks, cfg.score_threshold,
+        cfg.min_distance, cfg.max_spread, cfg.fill_threshold,
+    )
+    stats = {"n_checked": n_checked, **counts}
+    return chosen, (None if joints is None else joints[chosen]), stats
 
 
 def load_planner(
