@@ -10,7 +10,8 @@ from pcfgrasp.inference.planner import GraspPlanner
 from pcfgrasp.models import read_config
 from pcfgrasp.models.pretrained import weights_dir
 
-SHIPPED = {"default": "pcf", "compact_pointnet": "pointnet", "compact_on_completion": "on_completion"}
+SHIPPED = {"default": "pcf", "compact_pointnet": "pointnet", "compact_on_completion": "on_completion",
+           "v2ft": "pcf"}
 
 
 @pytest.fixture(autouse=True)

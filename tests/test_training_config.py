@@ -58,6 +58,10 @@ def test_preset_shorthand_and_overrides() -> None:
     assert cfg.best_metric == "loss_total"
     assert TrainConfig(stage="grasp", model=cfg.model, best_metric="coverage").best_mode == "max"
     assert cfg.replace(batch_size=2).batch_size == 2
+    # a new metric brings its own mode (the loss's "min" would keep the worst precision as "best")
+    assert cfg.best_mode == "min" and cfg.replace(best_metric="precision").best_mode == "max"
+    assert cfg.replace(best_metric="precision", best_mode="min").best_mode == "min"
+    assert cfg.replace(batch_size=2).best_mode == "min"
     assert str(TrainConfig(stage="completion", model=CompletionConfig(), name="x").out_dir) == "runs/x"
 
 

@@ -451,7 +451,13 @@ class TrainConfig:
         return self.val_batch_size or self.batch_size
 
     def replace(self, **changes: Any) -> TrainConfig:
-        """A validated copy with some fields changed (``dataclasses.replace``)."""
+        """A validated copy with some fields changed (``dataclasses.replace``).
+
+        A new ``best_metric`` without a ``best_mode`` gets that metric's own mode (``max`` for precision
+        and coverage), not the mode the old metric had.
+        """
+        if "best_metric" in changes and "best_mode" not in changes:
+            changes = {**changes, "best_mode": None}
         return dataclasses.replace(self, **changes)
 
     # ------------------------------------------------------------------------------ serialisation
