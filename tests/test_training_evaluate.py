@@ -16,6 +16,7 @@ from scipy.spatial.transform import Rotation
 
 from _helpers import tiny_data, tiny_grasp
 from pcfgrasp.cli import main
+from pcfgrasp.geometry import WIDTH_BIN_EDGES, WIDTH_BIN_VALUES
 from pcfgrasp.models import build_model, save_model
 from pcfgrasp.training.dataset import TrainingSamples, ViewDataset
 from pcfgrasp.training.evaluate import EvalConfig, evaluate_grasp_network, format_table, view_categories
@@ -81,15 +82,25 @@ class _Oracle(torch.nn.Module):
     same predictions alone or in a batch.
     """
 
-    def __init__(self, views: list[tuple[str, torch.Tensor, torch.Tensor]], noise: float = 0.0) -> None:
+    def __init__(
+        self,
+        views: list[tuple[str, torch.Tensor, torch.Tensor]],
+        noise: float = 0.0,
+        width_bins: dict[bytes, np.ndarray] | None = None,
+    ) -> None:
         super().__init__()
         self.by_points = {pts[0].numpy().tobytes(): labels for _, pts, labels in views}
         self.noise = noise
+        self.width_bins = width_bins  # per view: the (N,) bin whose width logit is 1 (else all logits 0)
 
     def forward(self, points: torch.Tensor) -> SimpleNamespace:
-        poses, scores = [], []
+        poses, scores, width_logits = [], [], []
         for pts in points:
             key = pts[0].numpy().tobytes()
+            logits = torch.zeros(pts.shape[0], len(WIDTH_BIN_VALUES))
+            if self.width_bins is not None:
+                logits[torch.arange(pts.shape[0]), torch.as_tensor(self.width_bins[key])] = 1.0
+            width_logits.append(logits)
             labels = self.by_points[key]
             idx = torch.arange(pts.shape[0]) % labels.shape[0]
             p = labels[idx].clone()
@@ -102,7 +113,29 @@ class _Oracle(torch.nn.Module):
                 score = torch.as_tensor(rng.uniform(size=len(p)), dtype=torch.float32)
             poses.append(p)
             scores.append(score)
-        return SimpleNamespace(poses=torch.stack(poses), score=torch.stack(scores))
+        return SimpleNamespace(
+            points=points,
+            poses=torch.stack(poses),
+            score=torch.stack(scores),
+            width_logits=torch.stack(width_logits),
+        )
+
+
+def _width_labels(data: Path, radius: float) -> list[tuple[bytes, np.ndarray, np.ndarray]]:
+    """(view key, positive (N,) bool, label width (N,) metres) of every val view, by explicit distances."""
+    ds = ViewDataset(data, "val")
+    samples = TrainingSamples(ds)
+    out = []
+    for i in range(len(ds)):
+        s = samples[i]
+        pts = np.asarray(s["points"], dtype=np.float64)
+        pairs = np.asarray(s["contact_points"], dtype=np.float64)  # (G, 2, 3)
+        contacts = np.concatenate([pairs[:, 0], pairs[:, 1]])
+        widths = np.tile(np.linalg.norm(pairs[:, 0] - pairs[:, 1], axis=1), 2)
+        d = np.linalg.norm(pts[:, None] - contacts[None], axis=2)
+        nearest = d.argmin(axis=1)
+        out.append((pts[0].astype(np.float32).tobytes(), d.min(axis=1) < radius, widths[nearest]))
+    return out
 
 
 def test_metrics_equal_a_brute_force_reference(data) -> None:
@@ -154,6 +187,35 @@ def test_the_label_grasps_themselves_score_full_precision_and_coverage(data) -> 
         assert rates["precision@1"] == 1.0 and rates["precision@10"] == 1.0
         assert rates["coverage@0.5"] == 1.0
         assert rates["coverage@0.95"] == 0.0  # nothing scores above 0.95
+
+
+def test_width_accuracy_and_error_equal_a_brute_force_reference(data) -> None:
+    radius = 0.004
+    views = _labels(data)
+    width = _width_labels(data, radius)
+    positives = np.concatenate([w[1] for w in width])
+    label_w = np.concatenate([w[2] for w in width])[positives]
+    assert 0 < positives.sum() < len(positives)
+    label_bin = np.clip(np.searchsorted(WIDTH_BIN_EDGES, label_w, side="right") - 1, 0, 9)
+    config = EvalConfig(split="val", table_free=False, label_radius=radius, batch_size=4)
+    # all width logits equal: the argmax is bin 0 everywhere
+    res = evaluate_grasp_network(_Oracle(views), data, config)
+    g = res["groups"]["all"]
+    assert g["width_points"] == positives.sum()
+    categories = res["categories"].values()
+    hits = sum(r["width_accuracy"] * r["width_points"] for r in categories)
+    assert hits == pytest.approx(float((label_bin == 0).sum()))
+    err = sum(r["width_mae_mm"] * r["width_points"] for r in categories) / 1000
+    assert err == pytest.approx(float(np.abs(WIDTH_BIN_VALUES[0] - label_w).sum()), rel=1e-5)
+    # the label bin of every point predicted (at negatives too): accuracy 1, error within half a bin
+    bins = {k: np.clip(np.searchsorted(WIDTH_BIN_EDGES, w, side="right") - 1, 0, 9) for k, _, w in width}
+    res = evaluate_grasp_network(_Oracle(views, width_bins=bins), data, config)
+    for rates in [*res["categories"].values(), *res["groups"].values()]:
+        assert rates["width_accuracy"] == 1.0
+        assert 0 <= rates["width_mae_mm"] <= 1000 * float(np.diff(WIDTH_BIN_EDGES).max()) / 2 + 1e-6
+    assert "all width_accuracy" in format_table({"oracle": res})
+    with pytest.raises(ValueError, match="label_radius"):
+        EvalConfig(label_radius=0)
 
 
 def test_view_stride_takes_every_nth_view_of_each_shard(data, net) -> None:

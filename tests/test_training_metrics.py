@@ -16,6 +16,7 @@ from pcfgrasp.training.metrics import (
     label_grasp_poses,
     match_matrix,
     pose_errors,
+    width_bin_counts,
 )
 
 RZ_PI = np.diag([-1.0, -1.0, 1.0])
@@ -184,3 +185,25 @@ def test_label_grasps_moved_to_the_points_score_perfectly(tmp_path) -> None:
     near = torch.cdist(batch.contact_pairs.flatten(1, 2), batch.points).amin(-1) < 0.005  # (B, 2G)
     want = int(near.view(3, -1, 2).any(-1)[batch.valid].sum())
     assert m["coverage_hits"] == want and m["coverage_count"] == int(batch.valid.sum())
+
+
+def test_width_bin_counts_analytic_case() -> None:
+    from pcfgrasp.geometry import WIDTH_BIN_VALUES
+
+    logits = torch.zeros(1, 4, 10)
+    logits[0, 0, 2] = 3.0  # predicts bin 2
+    logits[0, 1, 5] = 1.0  # predicts bin 5
+    logits[0, 2, 9] = 1.0  # predicts bin 9, but the point is negative
+    label_bin = torch.tensor([[2, 4, 9, 0]])
+    label_width = torch.tensor([[0.02, 0.04, 0.07, 0.0]])
+    positive = torch.tensor([[True, True, False, True]])
+    got = width_bin_counts(logits, label_bin, label_width, positive)
+    assert got["width_count"] == 3 and got["width_hits"] == 2  # points 0 and 3 (bin 0 = argmax of zeros)
+    expected = abs(WIDTH_BIN_VALUES[2] - 0.02) + abs(WIDTH_BIN_VALUES[5] - 0.04) + WIDTH_BIN_VALUES[0]
+    assert got["width_abs_error"] == pytest.approx(expected, rel=1e-6)
+    empty = width_bin_counts(logits, label_bin, label_width, torch.zeros(1, 4, dtype=torch.bool))
+    assert empty == {"width_hits": 0.0, "width_count": 0.0, "width_abs_error": 0.0}
+    with pytest.raises(ValueError, match="width_logits"):
+        width_bin_counts(logits[..., :9], label_bin, label_width, positive)
+    with pytest.raises(ValueError, match="positive"):
+        width_bin_counts(logits, label_bin, label_width, positive[:, :3])

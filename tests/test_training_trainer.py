@@ -3,6 +3,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
+import math
 
 import pytest
 import torch
@@ -100,6 +101,9 @@ def test_variants_bf16_and_completion_config_adoption(data, completion_run, tmp_
         tiny_config("grasp", data, tmp_path / "pn", variant="pointnet", max_steps=2, val_max_batches=1)
     )
     assert res.step == 2 and res.history and "precision" in res.history[-1]
+    acc = res.history[-1]["width_accuracy"]
+    assert math.isnan(acc) or 0.0 <= acc <= 1.0  # NaN only where the val batch had no positive point
+    assert res.history[-1]["width_mae_mm"] >= 0 or math.isnan(res.history[-1]["width_mae_mm"])
     with pytest.raises(ValueError, match="completion_checkpoint"):
         train(tiny_config("grasp", data, tmp_path / "x", max_steps=1))
     if bf16_supported("cpu"):

@@ -430,7 +430,7 @@ class TrainConfig:
             )
         _set(self, "best_metric", metric)
         if self.best_mode is None:
-            mode = "max" if metric in ("precision", "coverage") else default_mode
+            mode = "max" if metric in ("precision", "coverage", "width_accuracy") else default_mode
             _set(self, "best_mode", mode)
         check_choice(self.best_mode, "best_mode", _MODES)
         check_int(self.log_every, "log_every")
@@ -453,8 +453,8 @@ class TrainConfig:
     def replace(self, **changes: Any) -> TrainConfig:
         """A validated copy with some fields changed (``dataclasses.replace``).
 
-        A new ``best_metric`` without a ``best_mode`` gets that metric's own mode (``max`` for precision
-        and coverage), not the mode the old metric had.
+        A new ``best_metric`` without a ``best_mode`` gets that metric's own mode (``max`` for precision,
+        coverage and width_accuracy), not the mode the old metric had.
         """
         if "best_metric" in changes and "best_mode" not in changes:
             changes = {**changes, "best_mode": None}
@@ -519,7 +519,13 @@ def grasp_metric_names() -> tuple[str, ...]:
     """Validation result names of the grasp stage (``loss_*`` for every loss term, and the metrics)."""
     from pcfgrasp.training.losses import LOSS_NAMES
 
-    return (*(f"loss_{n}" for n in (*LOSS_NAMES, "total")), "precision", "coverage")
+    return (
+        *(f"loss_{n}" for n in (*LOSS_NAMES, "total")),
+        "precision",
+        "coverage",
+        "width_accuracy",
+        "width_mae_mm",
+    )
 
 
 def model_from_dict(stage: str, data: dict[str, Any]) -> GraspNetConfig | CompletionConfig:

@@ -12,7 +12,11 @@ training), broken down per category. :func:`evaluate_grasp_network` runs a netwo
   first, before its collision and reachability filters);
 - ``coverage@t`` for each ``t`` in ``score_thresholds``: the share of the label grasps matched by a
   prediction scoring above ``t`` (:func:`pcfgrasp.training.metrics.grasp_coverage`);
-- ``views`` and ``label_grasps`` (the counts behind them).
+- ``width_accuracy``: the share of the positive network points (within ``label_radius`` of a label
+  contact, as in training) whose argmax width bin is their label bin, and ``width_mae_mm``, the mean
+  absolute error between the argmax bin's width and the label width in millimetres
+  (:func:`pcfgrasp.training.metrics.width_bin_counts`);
+- ``views``, ``label_grasps`` and ``width_points`` (the counts behind them).
 
 Within a category the rates are micro averages (total hits over total counts); the ``unseen``, ``seen``
 and ``all`` groups are the *means over their categories* (each category weighs the same, as in the
@@ -39,7 +43,8 @@ from pcfgrasp.data.objects import UNSEEN_CATEGORIES
 from pcfgrasp.data.shards import ShardReader
 from pcfgrasp.models.fast import autocast_context
 from pcfgrasp.training.dataset import TrainingSamples, ViewDataset, collate_views
-from pcfgrasp.training.metrics import grasp_coverage, grasp_precision, label_grasp_poses
+from pcfgrasp.training.labels import DEFAULT_LABEL_RADIUS, expand_contact_pairs, point_labels
+from pcfgrasp.training.metrics import grasp_coverage, grasp_precision, label_grasp_poses, width_bin_counts
 
 __all__ = [
     "EvalConfig",
@@ -81,6 +86,8 @@ class EvalConfig:
         view_stride: evaluate every ``view_stride``-th view of each shard (1: all 48 of a scene's views).
         batch_size: views per forward pass.
         bf16: run the network under bf16 autocast (CPU with native bf16 or CUDA).
+        label_radius: a network point is positive for the width metrics when a label contact lies closer
+            than this, metres (as :attr:`pcfgrasp.training.config.TrainConfig.label_radius`).
     """
 
     split: str = "test"
@@ -92,6 +99,7 @@ class EvalConfig:
     view_stride: int = 1
     batch_size: int = 16
     bf16: bool = False
+    label_radius: float = DEFAULT_LABEL_RADIUS
 
     def __post_init__(self) -> None:
         if not isinstance(self.split, str) or not self.split:
@@ -110,6 +118,8 @@ class EvalConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"{name}: expected a positive integer, got {v!r}")
+        if not (isinstance(self.label_radius, int | float) and 0 < self.label_radius < math.inf):
+            raise ValueError(f"label_radius: expected a positive number of metres, got {self.label_radius!r}")
         for name in ("table_free", "bf16"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name}: expected True or False, got {getattr(self, name)!r}")
@@ -136,6 +146,10 @@ def _strided_indices(dataset: ViewDataset, stride: int) -> list[int]:
 
 def _rates(counts: Mapping[str, float], config: EvalConfig) -> dict[str, float]:
     out = {"views": float(counts["views"]), "label_grasps": float(counts["labels"])}
+    wn = counts["width_count"]
+    out["width_points"] = float(wn)
+    out["width_accuracy"] = counts["width_hits"] / wn if wn else math.nan
+    out["width_mae_mm"] = 1000.0 * counts["width_abs_error"] / wn if wn else math.nan
     for k in config.top_k:
         n = counts[f"pc@{k}"]
         out[f"precision@{k}"] = counts[f"ph@{k}"] / n if n else math.nan
@@ -186,6 +200,7 @@ def evaluate_grasp_network(
     max_angle = math.radians(config.max_angle_deg)
     keys = ["views", "labels", *(f"{p}@{k}" for k in config.top_k for p in ("ph", "pc"))]
     keys += [f"ch@{t:g}" for t in config.score_thresholds]
+    keys += ["width_hits", "width_count", "width_abs_error"]
     counts: dict[str, dict[str, float]] = {}
     was_training = model.training
     model.eval()
@@ -202,11 +217,21 @@ def evaluate_grasp_network(
                 out = model(batch.points)
             poses, scores = out.poses.float(), out.score.float()
             labels = label_grasp_poses(batch.contact_pairs.float(), batch.approach.float())
+            contacts = expand_contact_pairs(batch.contact_pairs.float(), batch.approach.float(), batch.valid)
+            point_lab = point_labels(out.points.float(), contacts, config.label_radius)
             for b, index in enumerate(chunk):
                 c = counts.setdefault(cats[index], dict.fromkeys(keys, 0.0))
                 lab = labels[b][batch.valid[b]]
                 c["views"] += 1
                 c["labels"] += int(lab.shape[0])
+                width = width_bin_counts(
+                    out.width_logits[b : b + 1].float(),
+                    point_lab.width_bin[b : b + 1],
+                    point_lab.width[b : b + 1],
+                    point_lab.positive[b : b + 1],
+                )
+                for key, value in width.items():
+                    c[key] += value
                 for k in config.top_k:
                     hits, n = grasp_precision(poses[b], scores[b], lab, k, config.max_distance, max_angle)
                     c[f"ph@{k}"] += hits
@@ -229,9 +254,9 @@ def evaluate_grasp_network(
         ]
         if names:
             rows = [categories[n] for n in names]
+            counted = ("views", "label_grasps", "width_points")
             groups[group] = {
-                k: float(np.nanmean([r[k] for r in rows])) if k not in ("views", "label_grasps")
-                else float(sum(r[k] for r in rows))
+                k: float(sum(r[k] for r in rows)) if k in counted else float(np.nanmean([r[k] for r in rows]))
                 for k in rows[0]
             }
             groups[group]["categories"] = float(len(names))
@@ -296,7 +321,9 @@ def format_table(results: Mapping[str, Mapping[str, Any]], metrics: Sequence[str
         raise ValueError("results: expected at least one evaluated network")
     first = next(iter(results.values()))
     metrics = list(metrics) if metrics else [
-        k for k in next(iter(first["groups"].values())) if k.startswith(("precision@", "coverage@"))
+        k
+        for k in next(iter(first["groups"].values()))
+        if k.startswith(("precision@", "coverage@", "width_acc"))
     ]
     groups = [g for g in GROUPS if g in first["groups"]]
     head = ["network", *(f"{g} {m}" for g in groups for m in metrics)]

@@ -1,4 +1,4 @@
-"""Validation metrics: completion Chamfer distance, grasp pose errors, grasp precision and coverage.
+"""Validation metrics: completion Chamfer, grasp pose errors, grasp precision and coverage, width bins.
 
 Pose comparison. Two gripper poses ``T_a``, ``T_b`` (``(4, 4)``, gripper frame: origin at the hand
 base, +z approach, +x closing; METHOD.md section 1) are compared by
@@ -26,6 +26,11 @@ at most ``max_angle`` (30 degrees).
 Over a data set both are *micro* averages: total hits over total counts, which the functions here return
 separately so that batches and processes can be summed before dividing.
 
+- **width accuracy** (per positive network point): whether the argmax of the 10 width logits is the
+  point's label bin (:func:`width_bin_counts`); with it the mean absolute error between the argmax bin's
+  width and the label width. Positives are the network points within the label radius of a contact
+  (:func:`pcfgrasp.training.labels.point_labels`), the points the width loss trains.
+
 Label grasps are the successful grasps of the view's object, rebuilt from their contact pairs
 (:func:`label_grasp_poses`, exactly the stored grasps), in the same centred camera frame as the
 predictions.
@@ -37,7 +42,7 @@ import math
 
 import torch
 
-from pcfgrasp.geometry import grasp_poses
+from pcfgrasp.geometry import WIDTH_BIN_VALUES, grasp_poses
 from pcfgrasp.ops import chamfer_distance
 
 __all__ = [
@@ -48,6 +53,7 @@ __all__ = [
     "label_grasp_poses",
     "match_matrix",
     "pose_errors",
+    "width_bin_counts",
 ]
 
 
@@ -232,6 +238,43 @@ def batch_grasp_metrics(
         out["coverage_hits"] += h
         out["coverage_count"] += c
     return out
+
+
+def width_bin_counts(
+    width_logits: torch.Tensor,
+    label_bin: torch.Tensor,
+    label_width: torch.Tensor,
+    positive: torch.Tensor,
+) -> dict[str, float]:
+    """Width-bin hits and absolute width errors over the positive points (sum over batches, then divide).
+
+    Args:
+        width_logits: (B, N, 10) predicted width-bin logits (``GraspNetOutput.width_logits``).
+        label_bin: (B, N) int64 label width bin of every point (any value at negatives).
+        label_width: (B, N) label contact width of every point, metres.
+        positive: (B, N) bool, the points that carry a label.
+
+    Returns:
+        ``{"width_hits", "width_count", "width_abs_error"}``: positives whose argmax bin is the label bin,
+        the number of positives, and the sum over positives of ``|bin width of the argmax - label
+        width|`` in metres (the bin widths of :data:`pcfgrasp.geometry.WIDTH_BIN_VALUES`).
+    """
+    if width_logits.dim() != 3 or width_logits.shape[-1] != len(WIDTH_BIN_VALUES):
+        raise ValueError(
+            f"width_logits: expected shape (B, N, {len(WIDTH_BIN_VALUES)}), got {tuple(width_logits.shape)}"
+        )
+    for name, t in (("label_bin", label_bin), ("label_width", label_width), ("positive", positive)):
+        if t.shape != width_logits.shape[:2]:
+            raise ValueError(f"{name}: expected shape {tuple(width_logits.shape[:2])}, got {tuple(t.shape)}")
+    pos = positive.bool()
+    pred = width_logits.argmax(dim=-1)[pos]
+    values = torch.as_tensor(WIDTH_BIN_VALUES, dtype=torch.float32, device=width_logits.device)
+    err = (values[pred] - label_width[pos].float()).abs()
+    return {
+        "width_hits": float((pred == label_bin[pos]).sum()),
+        "width_count": float(pos.sum()),
+        "width_abs_error": float(err.sum()),
+    }
 
 
 def chamfer_l1(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:

@@ -8,7 +8,8 @@
   ``completion_checkpoint``; the ``pointnet`` variant has none). Labels are computed on
   ``output.points`` (the input points, or the completion points for ``on_completion``) with
   :func:`~pcfgrasp.training.labels.point_labels`; losses :func:`~pcfgrasp.training.losses.grasp_losses`;
-  validation: every loss term, grasp precision and coverage (:mod:`pcfgrasp.training.metrics`).
+  validation: every loss term, grasp precision and coverage, width-bin accuracy and width error
+  (:mod:`pcfgrasp.training.metrics`).
 
 Shared: AdamW (``lr``, ``weight_decay``), a per-step learning-rate schedule
 (:func:`~pcfgrasp.training.config.lr_factor`), gradient-norm clipping, optional bf16 autocast of the
@@ -71,7 +72,7 @@ from pcfgrasp.training.dataset import (
 )
 from pcfgrasp.training.labels import expand_contact_pairs, point_labels
 from pcfgrasp.training.losses import grasp_losses
-from pcfgrasp.training.metrics import batch_grasp_metrics, chamfer_l1
+from pcfgrasp.training.metrics import batch_grasp_metrics, chamfer_l1, width_bin_counts
 
 __all__ = ["TrainResult", "Trainer", "plot_curves", "train"]
 
@@ -165,7 +166,10 @@ class _GraspStage:
 
     def val_sums(self, out: Any, batch: ViewBatch) -> dict[str, float]:
         b = float(len(batch))
-        sums = {f"loss_{k}": float(v) * b for k, v in self.losses(out, batch).items()}
+        contacts = expand_contact_pairs(batch.contact_pairs, batch.approach, batch.valid)
+        labels = point_labels(out.points, contacts, self.config.label_radius)
+        sums = {f"loss_{k}": float(v) * b for k, v in grasp_losses(out, labels, self.config.loss).items()}
+        sums.update(width_bin_counts(out.width_logits, labels.width_bin, labels.width, labels.positive))
         m = self.config.metrics
         counts = batch_grasp_metrics(
             out.poses,
@@ -188,6 +192,9 @@ class _GraspStage:
         pc, cc = sums.get("precision_count", 0.0), sums.get("coverage_count", 0.0)
         out["precision"] = sums.get("precision_hits", 0.0) / pc if pc else math.nan
         out["coverage"] = sums.get("coverage_hits", 0.0) / cc if cc else math.nan
+        wc = sums.get("width_count", 0.0)
+        out["width_accuracy"] = sums.get("width_hits", 0.0) / wc if wc else math.nan
+        out["width_mae_mm"] = 1000.0 * sums.get("width_abs_error", 0.0) / wc if wc else math.nan
         out["views"] = n
         return out
 
@@ -318,7 +325,7 @@ def plot_curves(run_dir: str | Path, path: str | Path | None = None) -> Path | N
     ax.legend()
     ax.set_title("loss")
     ax = axes[1]
-    for key in ("chamfer_l1", "precision", "coverage"):
+    for key in ("chamfer_l1", "precision", "coverage", "width_accuracy"):
         if val_rows and key in val_rows[0]:
             ax.plot([r["step"] for r in val_rows], [r[key] for r in val_rows], "o-", label=key)
     ax.set_xlabel("step")
