@@ -147,6 +147,20 @@ def test_init_from_copies_trained_weights_with_a_fresh_optimiser(data, completio
         for k, v in trained.items():
             assert torch.equal(state[k].cpu(), v), k
         assert trainer.state.step == 0 and not trainer.optimizer.state  # fresh optimiser
+        # fine-tuning runs at a tenth of the base rate unless finetune_lr says otherwise
+        assert trainer.config.effective_lr == pytest.approx(trainer.config.lr / 10)
+        assert trainer.scheduler.base_lrs == [pytest.approx(trainer.config.lr / 10)]
+    cfg = tiny_config("grasp", data, tmp_path / "d", init_from=str(exported), finetune_lr=3e-5, **common)
+    assert Trainer(cfg).optimizer.param_groups[0]["initial_lr"] == pytest.approx(3e-5)
+    assert cfg.replace(init_from=None).effective_lr == cfg.lr
+    from pcfgrasp.training.cli import resolve_config
+
+    explicit = resolve_config("v2_compact_pcf", "grasp", init_from=str(exported), lr=2e-5)
+    assert explicit.effective_lr == pytest.approx(2e-5)  # an explicit --lr is the fine-tuning rate
+    implicit = resolve_config("v2_compact_pcf", "grasp", init_from=str(exported))
+    assert implicit.effective_lr == pytest.approx(1e-5)
+    with pytest.raises(ValueError, match="finetune_lr"):
+        cfg.replace(finetune_lr=0.0)
     # A network of another variant cannot start from these weights.
     with pytest.raises(ValueError, match="init_from"):
         Trainer(tiny_config("grasp", data, tmp_path / "c", variant="on_completion", init_from=str(exported),

@@ -22,6 +22,7 @@ import sys
 from typing import Any
 
 from pcfgrasp.training.config import STAGES, TrainConfig, load_train_config, packaged_config_names
+from pcfgrasp.training.labels import DEFAULT_LABEL_RADIUS
 
 
 def _add_common(p: argparse.ArgumentParser, stage: str) -> None:
@@ -53,7 +54,10 @@ def _add_common(p: argparse.ArgumentParser, stage: str) -> None:
     )
     p.add_argument("--batch-size", type=int, default=None, help="views per step and process")
     p.add_argument("--workers", type=int, default=None, help="data-loader worker processes per process")
-    p.add_argument("--lr", type=float, default=None, help="base learning rate")
+    p.add_argument("--lr", type=float, default=None, help="base learning rate (with --init-from: the "
+                   "fine-tuning rate, unless --finetune-lr is given)")
+    p.add_argument("--finetune-lr", type=float, default=None, help="base learning rate with --init-from "
+                   "(default: the config's finetune_lr, else its lr / 10)")
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--val-max-batches", type=int, default=None, help="validate on at most N batches")
     p.add_argument("--val-every-steps", type=int, default=None, metavar="N",
@@ -130,6 +134,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     v.add_argument("--all-labels", action="store_true", help="compare with every label grasp, not only "
                    "the table-free ones")
     v.add_argument("--batch-size", type=int, default=16, metavar="N")
+    v.add_argument("--label-radius", type=float, default=DEFAULT_LABEL_RADIUS, metavar="M",
+                   help="width metrics: a point is positive within this many metres of a label contact "
+                   "(default: the training radius, %(default)s)")
     v.add_argument("--bf16", action="store_true", help="bf16 autocast")
     v.add_argument("--device", default="cpu", help="cpu (default), cuda, cuda:N")
     v.add_argument("--completion-checkpoint", metavar="PATH", default=None,
@@ -149,6 +156,7 @@ def _overrides(args: argparse.Namespace) -> dict[str, Any]:
         "batch_size": "batch_size",
         "workers": "workers",
         "lr": "lr",
+        "finetune_lr": "finetune_lr",
         "seed": "seed",
         "val_max_batches": "val_max_batches",
         "val_every_steps": "val_every_steps",
@@ -172,6 +180,10 @@ def resolve_config(spec: str, stage: str | None = None, **overrides: Any) -> Tra
         raise ValueError(
             f"config: {spec} is a {config.stage} config; use `pcfgrasp train {config.stage} {spec}`"
         )
+    if "lr" in overrides and "finetune_lr" not in overrides:
+        init_from = overrides.get("init_from", config.init_from)
+        if init_from is not None:  # an explicit --lr for a fine-tune is the rate it runs at
+            overrides = {**overrides, "finetune_lr": overrides["lr"]}
     return config.replace(**overrides) if overrides else config
 
 
@@ -275,6 +287,7 @@ def _evaluate(args: argparse.Namespace) -> int:
         view_stride=args.view_stride,
         batch_size=args.batch_size,
         bf16=args.bf16,
+        label_radius=args.label_radius,
     )
     specs: dict[str, str] = {}
     for item in args.weights:

@@ -280,6 +280,10 @@ class TrainConfig:
         max_minutes: also stop (validate, save) once this run has trained for this many wall-clock
             minutes, or None: for time-boxed training on a laptop; resume to continue.
         lr: base learning rate of AdamW (the paper: 1e-4).
+        finetune_lr: the base learning rate instead of ``lr`` when ``init_from`` is set (fine-tuning
+            trained weights); None: ``lr / 10``. Beyond the paper: a warm restart of the shipped weights at
+            the full rate first destroyed most of their precision (0.006 after one epoch) before it
+            recovered. :attr:`effective_lr` is the rate a run uses.
         weight_decay: AdamW's decoupled weight decay (the paper: 5e-4).
         betas: AdamW's moment coefficients.
         schedule: the learning-rate schedule.
@@ -329,6 +333,7 @@ class TrainConfig:
     max_steps: int | None = None
     max_minutes: float | None = None
     lr: float = 1e-4
+    finetune_lr: float | None = None
     weight_decay: float = 5e-4
     betas: tuple[float, float] = (0.9, 0.999)
     schedule: ScheduleConfig = field(default_factory=ScheduleConfig)
@@ -382,6 +387,8 @@ class TrainConfig:
         ):
             raise ValueError(f"max_minutes: expected a positive number of minutes, got {self.max_minutes!r}")
         _set(self, "lr", _float(self.lr, "lr", lo=0.0, lo_open=True))
+        if self.finetune_lr is not None:
+            _set(self, "finetune_lr", _float(self.finetune_lr, "finetune_lr", lo=0.0, lo_open=True))
         _set(self, "weight_decay", _float(self.weight_decay, "weight_decay", lo=0.0))
         try:
             betas = tuple(self.betas)
@@ -449,6 +456,13 @@ class TrainConfig:
     def eval_batch_size(self) -> int:
         """The validation batch size."""
         return self.val_batch_size or self.batch_size
+
+    @property
+    def effective_lr(self) -> float:
+        """The base learning rate of the run: ``finetune_lr`` (default ``lr / 10``) with ``init_from``."""
+        if self.init_from is None:
+            return self.lr
+        return self.finetune_lr if self.finetune_lr is not None else self.lr / 10.0
 
     def replace(self, **changes: Any) -> TrainConfig:
         """A validated copy with some fields changed (``dataclasses.replace``).

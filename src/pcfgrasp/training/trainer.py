@@ -406,7 +406,10 @@ class Trainer:
         )
         self.params = [p for p in params if p.requires_grad]
         self.optimizer = torch.optim.AdamW(
-            self.params, lr=self.config.lr, betas=self.config.betas, weight_decay=self.config.weight_decay
+            self.params,
+            lr=self.config.effective_lr,
+            betas=self.config.betas,
+            weight_decay=self.config.weight_decay,
         )
         self.steps_per_epoch = self._train_sampler(0, 0).total_batches()
         total = self.config.epochs * self.steps_per_epoch
@@ -511,7 +514,7 @@ class Trainer:
         bad = [k for k in missing if trained(k)] + list(unexpected)
         if bad:
             raise ValueError(f"init_from: weights in {path} do not fit the network ({bad[:3]} ...)")
-        self._note(f"weights initialised from {path}")
+        self._note(f"weights initialised from {path}; fine-tuning at lr {self.config.effective_lr:g}")
 
     def _note(self, text: str) -> None:
         if self.ctx.is_main:
