@@ -10,6 +10,7 @@ Usage::
     pcfgrasp train show CONFIG        # print a config as YAML (after the overrides)
     pcfgrasp train export RUN NAME    # a run's best network as shipped weights
     pcfgrasp train evaluate WEIGHTS... --data DIR [--split test] [--out DIR]   # per-category metrics
+    pcfgrasp train refit-width WEIGHTS --data DIR --out DIR   # refit the width head on frozen features
 
 ``CONFIG`` is a YAML file or a packaged config name (``completion_compact``, ``compact_pcf``, ...).
 Data-parallel: ``torchrun --nproc_per_node=N -m pcfgrasp train ...`` (``--batch-size`` is per process).
@@ -136,13 +137,35 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     v.add_argument("--batch-size", type=int, default=16, metavar="N")
     v.add_argument("--label-radius", type=float, default=DEFAULT_LABEL_RADIUS, metavar="M",
                    help="width metrics: a point is positive within this many metres of a label contact "
-                   "(default: the training radius, %(default)s)")
+                   "(default: the paper's %(default)s; the compact configs train with 0.005)")
     v.add_argument("--bf16", action="store_true", help="bf16 autocast")
     v.add_argument("--device", default="cpu", help="cpu (default), cuda, cuda:N")
     v.add_argument("--completion-checkpoint", metavar="PATH", default=None,
                    help="completion weights for grasp files saved without theirs (exported weights)")
     v.add_argument("--no-progress", action="store_true", help="no progress bar")
     v.set_defaults(func=_evaluate)
+
+    r = sub.add_parser(
+        "refit-width",
+        help="refit a trained network's width head on its frozen features",
+        description="Refit the width head of a trained grasp network on its own frozen per-point features "
+        "(pcfgrasp.training.refit); every other weight stays the same. Writes OUT/last (a checkpoint that "
+        "`pcfgrasp train export OUT NAME` ships) and OUT/refit.json (width accuracy before / after).",
+    )
+    r.add_argument("weights", metavar="WEIGHTS", help="shipped weights name, run directory or checkpoint")
+    r.add_argument("--data", metavar="DIR", required=True, help="data directory with train/ and val/ shards")
+    r.add_argument("--out", metavar="DIR", required=True, help="output run directory")
+    r.add_argument("--loss", choices=("ce", "bce"), default="ce", help="softmax CE (default) or the "
+                   "training loss's bin-weighted BCE")
+    r.add_argument("--epochs", type=int, default=6)
+    r.add_argument("--train-stride", type=int, default=12, metavar="N", help="every N-th training view")
+    r.add_argument("--val-stride", type=int, default=4, metavar="N", help="every N-th validation view")
+    r.add_argument("--points-per-view", type=int, default=200, metavar="N")
+    r.add_argument("--label-radius", type=float, default=0.005, metavar="M", help="positive radius, metres")
+    r.add_argument("--completion-checkpoint", default=None, metavar="PATH",
+                   help="completion weights for grasp files saved without theirs (exported weights)")
+    r.add_argument("--no-progress", action="store_true", help="no progress bars")
+    r.set_defaults(func=_refit_width)
     parser.set_defaults(func=lambda args: parser.print_help() or 0)
 
 
@@ -250,22 +273,59 @@ def _export(args: argparse.Namespace) -> int:
     return 0
 
 
-def _load_grasp_network(spec: str, device: str, completion: str | None) -> Any:
-    """A prepared grasp network from a shipped weights name, a run directory or a checkpoint."""
+def _load_plain_grasp_network(spec: str, completion: str | None) -> Any:
+    """A trainable (not inference-prepared) grasp network from a shipped name, run or checkpoint."""
     from pathlib import Path
 
-    from pcfgrasp.models import GraspNet, load_model, prepare_for_inference
+    from pcfgrasp.models import GraspNet, load_model
     from pcfgrasp.models.pretrained import load_pretrained, pretrained_paths, resolve_model_checkpoint
 
     plain = bool(spec) and not any(c in spec for c in "/\\") and not spec.startswith((".", "~"))
     if (plain and pretrained_paths(spec)["grasp"].is_file()) or not Path(spec).expanduser().exists():
         # a shipped weights name wins over a folder of the same name (write ./NAME for that folder)
-        return prepare_for_inference(load_pretrained(spec), inplace=True).to(device)
+        return load_pretrained(spec)
     path = resolve_model_checkpoint(Path(spec).expanduser())
-    model = load_model(path, completion_checkpoint=completion)
-    if not isinstance(model, GraspNet):
+    net = load_model(path, completion_checkpoint=completion)
+    if not isinstance(net, GraspNet):
         raise ValueError(f"weights: {path} holds a completion network, not a grasp network")
-    return prepare_for_inference(model, inplace=True).to(device)
+    return net
+
+
+def _refit_width(args: argparse.Namespace) -> int:
+    import json
+    from pathlib import Path
+
+    from pcfgrasp.models import save_model
+    from pcfgrasp.training.refit import WidthRefitConfig, refit_width_head
+
+    config = WidthRefitConfig(
+        loss=args.loss,
+        epochs=args.epochs,
+        train_stride=args.train_stride,
+        val_stride=args.val_stride,
+        points_per_view=args.points_per_view,
+        label_radius=args.label_radius,
+    )
+    net = _load_plain_grasp_network(args.weights, args.completion_checkpoint)
+    new, report = refit_width_head(net, args.data, config, progress=not args.no_progress)
+    out = Path(args.out)
+    save_model(new, out / "last")
+    report["weights"] = args.weights
+    (out / "refit.json").write_text(json.dumps(report, indent=1) + "\n")
+    b, a = report["before"], report["after"]
+    print(
+        f"width head of {args.weights}: val accuracy {b['width_accuracy']:.3f} -> {a['width_accuracy']:.3f}, "
+        f"error {b['width_mae_mm']:.1f} -> {a['width_mae_mm']:.1f} mm ({report['train_points']} training "
+        f"points of {report['train_views']} views); wrote {out / 'last'} and {out / 'refit.json'}"
+    )
+    return 0
+
+
+def _load_grasp_network(spec: str, device: str, completion: str | None) -> Any:
+    """A prepared grasp network from a shipped weights name, a run directory or a checkpoint."""
+    from pcfgrasp.models import prepare_for_inference
+
+    return prepare_for_inference(_load_plain_grasp_network(spec, completion), inplace=True).to(device)
 
 
 def _evaluate(args: argparse.Namespace) -> int:

@@ -1,0 +1,276 @@
+"""Refit the width head of a trained grasp network on its own frozen per-point features.
+
+The width head (:class:`pcfgrasp.models.grasp_net.GraspHeads`, ``width``: one hidden point-wise layer and a
+10-bin output) reads the per-point features of the backbone. Training the whole network is hours per epoch
+on a CPU; the width head alone can be refitted in minutes: run the frozen network once over a split
+(eval mode, no augmentation, no autograd), keep the features and the label width bin of (up to
+``points_per_view``) positive points per view, and train a copy of the head on those rows. Every other
+weight stays bit for bit the same, so scores, poses and everything the planner ranks by are unchanged; only
+the predicted widths (and the openings derived from them) change.
+
+Positives and width labels are those of training (:func:`pcfgrasp.training.labels.point_labels` with
+``label_radius``, the nearest contact's width and its bin). The loss is ``ce`` (softmax cross-entropy over
+the 10 bins, what argmax accuracy asks for) or ``bce`` (the training loss: Contact-GraspNet's bin-weighted
+sigmoid BCE, :func:`pcfgrasp.training.losses.width_loss`). Beyond the paper: the paper trains the width
+head only jointly with the rest of the network.
+
+Frames and units: features are per network point; widths in metres; accuracy as in
+:func:`pcfgrasp.training.metrics.width_bin_counts`.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from pcfgrasp.geometry import WIDTH_BIN_VALUES, WIDTH_BIN_WEIGHTS
+from pcfgrasp.training.dataset import TrainingSamples, ViewDataset, collate_views
+from pcfgrasp.training.labels import DEFAULT_LABEL_RADIUS, expand_contact_pairs, point_labels
+
+__all__ = ["WidthFeatures", "WidthRefitConfig", "refit_width_head", "width_features"]
+
+WIDTH_REFIT_LOSSES: tuple[str, ...] = ("ce", "bce")
+
+
+@dataclass(frozen=True)
+class WidthRefitConfig:
+    """How :func:`refit_width_head` collects features and trains the head.
+
+    Attributes:
+        train_split, val_split: the data splits to fit on and to report on.
+        train_stride, val_stride: use every n-th view of each shard of that split.
+        points_per_view: at most this many positive points per view (a random subset, seeded).
+        label_radius: a network point is positive within this many metres of a label contact (the compact
+            configs train with 5 mm).
+        loss: ``"ce"`` (softmax cross-entropy) or ``"bce"`` (the training loss), see the module docstring.
+        epochs: passes over the collected rows.
+        batch_points: rows per optimiser step.
+        lr, weight_decay: AdamW.
+        seed: seeds the point subsets, the row order and nothing else.
+        batch_views: views per forward pass while collecting features.
+    """
+
+    # data
+    train_split: str = "train"
+    val_split: str = "val"
+    train_stride: int = 12
+    val_stride: int = 4
+    points_per_view: int = 200
+    label_radius: float = 0.005
+    # training
+    loss: str = "ce"
+    epochs: int = 6
+    batch_points: int = 4096
+    lr: float = 1e-3
+    weight_decay: float = 5e-4
+    seed: int = 0
+    # collection
+    batch_views: int = 8
+
+    def __post_init__(self) -> None:
+        for name in ("train_split", "val_split"):
+            if not isinstance(getattr(self, name), str) or not getattr(self, name):
+                raise ValueError(f"{name}: expected a split name, got {getattr(self, name)!r}")
+        counts = ("train_stride", "val_stride", "points_per_view", "epochs", "batch_points", "batch_views")
+        for name in counts:
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"{name}: expected a positive integer, got {v!r}")
+        for name in ("label_radius", "lr"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and 0 < v < math.inf):
+                raise ValueError(f"{name}: expected a positive number, got {v!r}")
+        if not (isinstance(self.weight_decay, int | float) and 0 <= self.weight_decay < math.inf):
+            raise ValueError(f"weight_decay: expected a number >= 0, got {self.weight_decay!r}")
+        if self.loss not in WIDTH_REFIT_LOSSES:
+            raise ValueError(f"loss: expected one of {WIDTH_REFIT_LOSSES}, got {self.loss!r}")
+
+
+@dataclass
+class WidthFeatures:
+    """Rows of positive network points: ``feats`` (R, C) float32 backbone features, ``bins`` (R,) int64
+    label width bins, ``widths`` (R,) float32 label widths in metres, ``views`` the views they came from."""
+
+    feats: torch.Tensor
+    bins: torch.Tensor
+    widths: torch.Tensor
+    views: int
+
+
+def _check_network(model: nn.Module) -> None:
+    for attr in ("complete", "point_features", "backbone", "heads"):
+        if not hasattr(model, attr):
+            raise ValueError(f"model: expected a pcfgrasp GraspNet, got {type(model).__name__}")
+    head = getattr(model.heads, "width", None)
+    if head is None or getattr(getattr(head, "out", None), "out_channels", None) != len(WIDTH_BIN_VALUES):
+        raise ValueError(f"model: expected a width head with {len(WIDTH_BIN_VALUES)} outputs")
+
+
+@torch.no_grad()
+def width_features(
+    model: nn.Module,
+    data_root: str | Path,
+    split: str,
+    stride: int,
+    points_per_view: int,
+    label_radius: float = DEFAULT_LABEL_RADIUS,
+    seed: int = 0,
+    batch_views: int = 8,
+    progress: bool = False,
+) -> WidthFeatures:
+    """Run the frozen network over every ``stride``-th view of ``split`` and keep positive points' features.
+
+    Args:
+        model: a :class:`~pcfgrasp.models.GraspNet` (run in eval mode; its mode is restored).
+        data_root: a data directory with ``<split>/`` shards.
+        split, stride: which views.
+        points_per_view: at most this many positive points per view (seeded random subset).
+        label_radius: positive radius, metres.
+        seed: seeds the subsets.
+        batch_views: views per forward pass.
+        progress: show a progress bar.
+
+    Returns:
+        :class:`WidthFeatures` (on the CPU).
+    """
+    _check_network(model)
+    if not (Path(data_root) / split).is_dir():
+        raise ValueError(f"split: {data_root} has no {split!r} folder of shards")
+    dataset = ViewDataset(data_root, split, table_free=False)
+    samples = TrainingSamples(dataset, augment=None)
+    starts = np.concatenate([[0], np.cumsum(dataset.shard_sizes)]).astype(np.int64)
+    indices = [i for s in range(len(dataset.shard_sizes)) for i in range(starts[s], starts[s + 1], stride)]
+    rng = np.random.default_rng(seed)
+    device = next(model.parameters()).device
+    feats, bins, widths = [], [], []
+    was_training = model.training
+    model.eval()
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(indices), unit="view", desc=f"features {split}")
+    try:
+        for k in range(0, len(indices), batch_views):
+            chunk = indices[k : k + batch_views]
+            batch = collate_views([samples[i] for i in chunk]).to(device)
+            points = batch.points.float()
+            xyz0, f0 = model.point_features(points, model.complete(points))
+            f = model.backbone(xyz0, f0).float()
+            contacts = expand_contact_pairs(batch.contact_pairs.float(), batch.approach.float(), batch.valid)
+            labels = point_labels(xyz0.float(), contacts, label_radius)
+            for b in range(points.shape[0]):
+                pos = torch.nonzero(labels.positive[b]).squeeze(1).cpu().numpy()
+                if len(pos) > points_per_view:
+                    pos = np.sort(rng.choice(pos, points_per_view, replace=False))
+                idx = torch.as_tensor(pos, dtype=torch.long, device=f.device)
+                feats.append(f[b, idx].cpu())
+                bins.append(labels.width_bin[b, idx].cpu())
+                widths.append(labels.width[b, idx].float().cpu())
+            if bar is not None:
+                bar.update(len(chunk))
+    finally:
+        if bar is not None:
+            bar.close()
+        model.train(was_training)
+    if not feats:
+        return WidthFeatures(torch.zeros(0, 0), torch.zeros(0, dtype=torch.long), torch.zeros(0), 0)
+    return WidthFeatures(torch.cat(feats), torch.cat(bins), torch.cat(widths), len(indices))
+
+
+@torch.no_grad()
+def _head_metrics(head: nn.Module, rows: WidthFeatures) -> dict[str, Any]:
+    if len(rows.bins) == 0:
+        return {"width_accuracy": math.nan, "width_mae_mm": math.nan, "points": 0.0}
+    was = head.training
+    head.eval()
+    pred = torch.cat([head(rows.feats[i : i + 65536]).argmax(-1) for i in range(0, len(rows.bins), 65536)])
+    head.train(was)
+    values = torch.as_tensor(WIDTH_BIN_VALUES, dtype=torch.float32)
+    return {
+        "width_accuracy": float((pred == rows.bins).float().mean()),
+        "width_mae_mm": 1000.0 * float((values[pred] - rows.widths).abs().mean()),
+        "points": float(len(rows.bins)),
+        "bins_predicted": [int(c) for c in torch.bincount(pred, minlength=len(WIDTH_BIN_VALUES))],
+    }
+
+
+def refit_width_head(
+    model: nn.Module,
+    data_root: str | Path,
+    config: WidthRefitConfig | None = None,
+    progress: bool = False,
+) -> tuple[nn.Module, dict[str, Any]]:
+    """A copy of ``model`` whose width head is refitted on the frozen features (module docstring).
+
+    Args:
+        model: a trained :class:`~pcfgrasp.models.GraspNet` (not inference-prepared); left unchanged.
+        data_root: a generated data directory (``pcfgrasp data generate``).
+        config: what to collect and how to train (default :class:`WidthRefitConfig`).
+        progress: progress bars.
+
+    Returns:
+        ``(network, report)``: the copy with the new width head (eval mode), and ``{"config", "before",
+        "after", "history"}``: width accuracy, width error (mm) and predicted-bin counts on the val split
+        before and after, and the val accuracy after every epoch.
+    """
+    config = config or WidthRefitConfig()
+    if not isinstance(config, WidthRefitConfig):
+        raise ValueError(f"config: expected a WidthRefitConfig, got {type(config).__name__}")
+    _check_network(model)
+    common = dict(label_radius=config.label_radius, seed=config.seed, batch_views=config.batch_views)
+    train_rows = width_features(
+        model, data_root, config.train_split, config.train_stride, config.points_per_view, **common,
+        progress=progress,
+    )
+    val_rows = width_features(
+        model, data_root, config.val_split, config.val_stride, config.points_per_view, **common,
+        progress=progress,
+    )
+    if len(train_rows.bins) == 0:
+        raise ValueError(f"data_root: the {config.train_split!r} split has no positive point to fit on")
+    net = copy.deepcopy(model).cpu().eval()
+    head = net.heads.width
+    before = _head_metrics(head, val_rows)
+    gen = torch.Generator().manual_seed(config.seed)
+    opt = torch.optim.AdamW(head.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    bin_weights = torch.as_tensor(WIDTH_BIN_WEIGHTS, dtype=torch.float32)
+    history = []
+    n = len(train_rows.bins)
+    for epoch in range(config.epochs):
+        head.train()
+        order = torch.randperm(n, generator=gen)
+        for start in range(0, n, config.batch_points):
+            i = order[start : start + config.batch_points]
+            logits = head(train_rows.feats[i]).float()
+            if config.loss == "ce":
+                loss = F.cross_entropy(logits, train_rows.bins[i])
+            else:
+                target = F.one_hot(train_rows.bins[i], len(WIDTH_BIN_VALUES)).float()
+                bce = F.binary_cross_entropy_with_logits(logits, target, reduction="none")
+                loss = (bce * bin_weights).mean()
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+        m = _head_metrics(head, val_rows)
+        m.pop("bins_predicted", None)
+        history.append({"epoch": epoch + 1, "loss": float(loss.detach()), **m})
+    net.eval()
+    report = {
+        "config": asdict(config),
+        "train_points": n,
+        "train_views": train_rows.views,
+        "val_views": val_rows.views,
+        "before": before,
+        "after": _head_metrics(head, val_rows),
+        "history": history,
+    }
+    return net, report

@@ -1,0 +1,85 @@
+"""Refitting the width head on frozen features (pcfgrasp.training.refit, `pcfgrasp train refit-width`)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+from _helpers import tiny_data, tiny_grasp
+from pcfgrasp.cli import main
+from pcfgrasp.models import build_model, load_model, save_model
+from pcfgrasp.training.evaluate import EvalConfig, evaluate_grasp_network
+from pcfgrasp.training.refit import WidthRefitConfig, refit_width_head, width_features
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory) -> Path:
+    return tiny_data(tmp_path_factory.mktemp("refit_data"), train=2, val=1, views=4, seed=5)
+
+
+@pytest.fixture(scope="module")
+def net() -> torch.nn.Module:
+    torch.manual_seed(0)
+    return build_model(tiny_grasp("pointnet")).eval()
+
+
+def test_features_are_the_heads_input_at_the_positive_points(data, net) -> None:
+    rows = width_features(net, data, "val", stride=1, points_per_view=10_000, label_radius=0.005)
+    assert rows.views == 4 and len(rows.bins) > 0
+    assert rows.feats.shape == (len(rows.bins), net.heads.width.hidden.in_sizes[0])
+    # the width head applied to the collected rows gives the network's own width logits at those points
+    with torch.no_grad():
+        from pcfgrasp.training.dataset import TrainingSamples, ViewDataset, collate_views
+        from pcfgrasp.training.labels import expand_contact_pairs, point_labels
+
+        ds = ViewDataset(data, "val")
+        batch = collate_views([TrainingSamples(ds)[i] for i in range(len(ds))])
+        out = net(batch.points)
+        contacts = expand_contact_pairs(batch.contact_pairs, batch.approach, batch.valid)
+        lab = point_labels(out.points, contacts, 0.005)
+        expected = out.width_logits[lab.positive]
+        assert torch.equal(lab.width_bin[lab.positive], rows.bins)
+        torch.testing.assert_close(net.heads.width(rows.feats), expected, rtol=1e-4, atol=1e-5)
+    few = width_features(net, data, "val", stride=2, points_per_view=3, label_radius=0.005)
+    assert few.views == 2 and len(few.bins) <= 6
+
+
+def test_refit_changes_only_the_width_head_and_fits_its_rows(data, net) -> None:
+    # fit and report on the same split: the head must learn its own rows
+    config = WidthRefitConfig(train_split="val", val_split="val", train_stride=1, val_stride=1,
+                              points_per_view=10_000, epochs=150, batch_points=256, lr=1e-2)
+    new, report = refit_width_head(net, data, config)
+    assert report["after"]["width_accuracy"] > max(0.9, report["before"]["width_accuracy"])
+    assert report["after"]["width_mae_mm"] < report["before"]["width_mae_mm"]
+    assert len(report["history"]) == 150
+    old, changed = net.state_dict(), new.state_dict()
+    for key, value in old.items():
+        same = torch.equal(value, changed[key])
+        assert same != key.startswith("heads.width."), key  # every width-head tensor moved, nothing else
+    # the network given is left as it was; the evaluation sees the new widths
+    res = evaluate_grasp_network(new, data, EvalConfig(split="val", table_free=False, label_radius=0.005))
+    after = report["after"]["width_accuracy"]
+    assert res["groups"]["all"]["width_accuracy"] == pytest.approx(after, abs=1e-6)
+    with pytest.raises(ValueError, match="loss"):
+        WidthRefitConfig(loss="mse")
+    with pytest.raises(ValueError, match="points_per_view"):
+        WidthRefitConfig(points_per_view=0)
+    with pytest.raises(ValueError, match="model"):
+        refit_width_head(torch.nn.Linear(2, 2), data)
+
+
+def test_cli_writes_an_exportable_checkpoint_and_a_report(data, net, tmp_path, capsys) -> None:
+    ckpt = save_model(net, tmp_path / "ckpt")
+    out = tmp_path / "refit"
+    rc = main(["train", "refit-width", str(ckpt), "--data", str(data), "--out", str(out), "--epochs", "2",
+               "--train-stride", "1", "--val-stride", "1", "--no-progress"])
+    assert rc == 0
+    assert "val accuracy" in capsys.readouterr().out
+    report = json.loads((out / "refit.json").read_text())
+    assert report["config"]["loss"] == "ce" and len(report["history"]) == 2
+    assert isinstance(load_model(out / "last"), type(net))
+    assert main(["train", "refit-width", str(ckpt), "--data", str(tmp_path / "none"), "--out", str(out)]) == 2
+    assert "split" in capsys.readouterr().err
