@@ -80,6 +80,9 @@ def test_cli_writes_an_exportable_checkpoint_and_a_report(data, net, tmp_path, c
     assert "val accuracy" in capsys.readouterr().out
     report = json.loads((out / "refit.json").read_text())
     assert report["config"]["loss"] == "ce" and len(report["history"]) == 2
-    assert isinstance(load_model(out / "last"), type(net))
+    assert isinstance(load_model(out), type(net))
+    # the output is a checkpoint the other commands take
+    assert main(["train", "evaluate", str(out), "--data", str(data), "--split", "val", "--all-labels",
+                 "--no-progress"]) == 0
     assert main(["train", "refit-width", str(ckpt), "--data", str(tmp_path / "none"), "--out", str(out)]) == 2
     assert "split" in capsys.readouterr().err

@@ -149,12 +149,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "refit-width",
         help="refit a trained network's width head on its frozen features",
         description="Refit the width head of a trained grasp network on its own frozen per-point features "
-        "(pcfgrasp.training.refit); every other weight stays the same. Writes OUT/last (a checkpoint that "
-        "`pcfgrasp train export OUT NAME` ships) and OUT/refit.json (width accuracy before / after).",
+        "(pcfgrasp.training.refit); every other weight stays the same. OUT becomes a checkpoint directory "
+        "(model.safetensors + config.json: `pcfgrasp train evaluate OUT`, `pcfgrasp train export OUT NAME`) "
+        "with OUT/refit.json (width accuracy before / after).",
     )
     r.add_argument("weights", metavar="WEIGHTS", help="shipped weights name, run directory or checkpoint")
     r.add_argument("--data", metavar="DIR", required=True, help="data directory with train/ and val/ shards")
-    r.add_argument("--out", metavar="DIR", required=True, help="output run directory")
+    r.add_argument("--out", metavar="DIR", required=True, help="output checkpoint directory")
     r.add_argument("--loss", choices=("ce", "bce"), default="ce", help="softmax CE (default) or the "
                    "training loss's bin-weighted BCE")
     r.add_argument("--epochs", type=int, default=6)
@@ -309,14 +310,14 @@ def _refit_width(args: argparse.Namespace) -> int:
     net = _load_plain_grasp_network(args.weights, args.completion_checkpoint)
     new, report = refit_width_head(net, args.data, config, progress=not args.no_progress)
     out = Path(args.out)
-    save_model(new, out / "last")
+    save_model(new, out)
     report["weights"] = args.weights
     (out / "refit.json").write_text(json.dumps(report, indent=1) + "\n")
     b, a = report["before"], report["after"]
     print(
         f"width head of {args.weights}: val accuracy {b['width_accuracy']:.3f} -> {a['width_accuracy']:.3f}, "
         f"error {b['width_mae_mm']:.1f} -> {a['width_mae_mm']:.1f} mm ({report['train_points']} training "
-        f"points of {report['train_views']} views); wrote {out / 'last'} and {out / 'refit.json'}"
+        f"points of {report['train_views']} views); wrote the checkpoint {out} and {out / 'refit.json'}"
     )
     return 0
 

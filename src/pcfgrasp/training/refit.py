@@ -5,8 +5,9 @@ The width head (:class:`pcfgrasp.models.grasp_net.GraspHeads`, ``width``: one hi
 on a CPU; the width head alone can be refitted in minutes: run the frozen network once over a split
 (eval mode, no augmentation, no autograd), keep the features and the label width bin of (up to
 ``points_per_view``) positive points per view, and train a copy of the head on those rows. Every other
-weight stays bit for bit the same, so scores, poses and everything the planner ranks by are unchanged; only
-the predicted widths (and the openings derived from them) change.
+weight stays bit for bit the same, so the scores and the approach and closing directions are unchanged; the
+predicted widths change, and with them the openings and the grasp poses (the gripper centre lies half a
+width from the contact point along the closing axis, :func:`pcfgrasp.models.grasp_net.decode_grasps`).
 
 Positives and width labels are those of training (:func:`pcfgrasp.training.labels.point_labels` with
 ``label_radius``, the nearest contact's width and its bin). The loss is ``ce`` (softmax cross-entropy over
