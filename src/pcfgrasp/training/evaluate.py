@@ -52,6 +52,7 @@ __all__ = [
     "format_table",
     "plot_evaluation",
     "save_results",
+    "strided_view_indices",
     "view_categories",
 ]
 
@@ -139,7 +140,8 @@ def view_categories(dataset: ViewDataset) -> list[str]:
     return out
 
 
-def _strided_indices(dataset: ViewDataset, stride: int) -> list[int]:
+def strided_view_indices(dataset: ViewDataset, stride: int) -> list[int]:
+    """Every ``stride``-th view of each shard of ``dataset`` (global view indices)."""
     starts = np.concatenate([[0], np.cumsum(dataset.shard_sizes)]).astype(np.int64)
     return [int(i) for s in range(len(dataset.shard_sizes)) for i in range(starts[s], starts[s + 1], stride)]
 
@@ -194,7 +196,7 @@ def evaluate_grasp_network(
         raise ValueError(f"config.split: {data_root} has no {config.split!r} folder of shards")
     dataset = ViewDataset(data_root, config.split, table_free=config.table_free)
     cats = view_categories(dataset)
-    indices = _strided_indices(dataset, config.view_stride)
+    indices = strided_view_indices(dataset, config.view_stride)
     samples = TrainingSamples(dataset, augment=None)
     dev = torch.device(device)
     max_angle = math.radians(config.max_angle_deg)

@@ -34,6 +34,7 @@ from torch import nn
 
 from pcfgrasp.geometry import WIDTH_BIN_VALUES, WIDTH_BIN_WEIGHTS
 from pcfgrasp.training.dataset import TrainingSamples, ViewDataset, collate_views
+from pcfgrasp.training.evaluate import strided_view_indices
 from pcfgrasp.training.labels import DEFAULT_LABEL_RADIUS, expand_contact_pairs, point_labels
 
 __all__ = ["WidthFeatures", "WidthRefitConfig", "refit_width_head", "width_features"]
@@ -147,8 +148,7 @@ def width_features(
         raise ValueError(f"split: {data_root} has no {split!r} folder of shards")
     dataset = ViewDataset(data_root, split, table_free=False)
     samples = TrainingSamples(dataset, augment=None)
-    starts = np.concatenate([[0], np.cumsum(dataset.shard_sizes)]).astype(np.int64)
-    indices = [i for s in range(len(dataset.shard_sizes)) for i in range(starts[s], starts[s + 1], stride)]
+    indices = strided_view_indices(dataset, stride)
     rng = np.random.default_rng(seed)
     device = next(model.parameters()).device
     feats, bins, widths = [], [], []
