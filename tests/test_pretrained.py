@@ -11,7 +11,7 @@ from pcfgrasp.models import read_config
 from pcfgrasp.models.pretrained import weights_dir
 
 SHIPPED = {"default": "pcf", "compact_pointnet": "pointnet", "compact_on_completion": "on_completion",
-           "v2ft": "pcf"}
+           "v2ft": "pcf", "refit_width": "pcf"}
 
 
 @pytest.fixture(autouse=True)
