@@ -7,7 +7,7 @@ from pathlib import Path
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    """Add ``sim table1|table3|cameras|clutter|methods``."""
+    """Add ``sim table1|table3|cameras|clutter|methods|compare``."""
     from pcfgrasp.evaluation.experiments import EXPERIMENTS
 
     parser = subparsers.add_parser("sim", help="simulated robot grasp experiments (Panda arm, PyBullet)")
@@ -68,6 +68,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         p.set_defaults(func=_run, experiment=name)
     m = sub.add_parser("methods", help="list the methods and whether they can run here (weights, peers)")
     m.set_defaults(func=_methods)
+    c = sub.add_parser(
+        "compare",
+        help="paired comparison of two methods or settings on the same trials (exact sign test)",
+        description="Compare two sides trial by trial: each side is DIR or DIR:METHOD (an experiment folder "
+        "or its trials.jsonl; METHOD may be left out when the folder holds one method). Both must come "
+        "from runs with the same --seed (the same scenes). B is the candidate, A the reference.",
+    )
+    c.add_argument("a", metavar="A", help="reference side, DIR[:METHOD]")
+    c.add_argument("b", metavar="B", help="candidate side, DIR[:METHOD]")
+    c.add_argument("--json", default=None, metavar="FILE", help="also write the comparison as JSON")
+    c.add_argument("--markdown", default=None, metavar="FILE", help="also write the table as Markdown")
+    c.set_defaults(func=_compare)
     parser.set_defaults(func=lambda args: parser.print_help() or 0)
 
 
@@ -109,4 +121,19 @@ def _methods(args: argparse.Namespace) -> int:
     for name, spec in METHODS.items():
         ok, why = method_available(name)
         print(f"{name:18s} {spec.description}{'' if ok else '  [unavailable: ' + why + ']'}")
+    return 0
+
+
+def _compare(args: argparse.Namespace) -> int:
+    import json
+
+    from pcfgrasp.evaluation.compare import compare_records, comparison_markdown, load_side
+
+    result = compare_records(load_side(args.a), load_side(args.b))
+    table = comparison_markdown(result)
+    print(table, end="")
+    if args.json:
+        Path(args.json).write_text(json.dumps(result, indent=1) + "\n")
+    if args.markdown:
+        Path(args.markdown).write_text(table)
     return 0
