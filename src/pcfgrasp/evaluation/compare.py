@@ -15,7 +15,6 @@ paired (after the first grasp the scenes differ), so they are refused.
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -25,6 +24,7 @@ from typing import Any
 from scipy.stats import binomtest
 
 from pcfgrasp.data.objects import UNSEEN_CATEGORIES
+from pcfgrasp.evaluation.experiments import read_records
 
 __all__ = ["Side", "compare_records", "comparison_markdown", "load_side", "sign_test_p"]
 
@@ -47,19 +47,6 @@ class Side:
     label: str
     method: str
     records: tuple[dict[str, Any], ...]
-
-
-def _read_jsonl(path: Path) -> list[dict[str, Any]]:
-    out = []
-    for line in path.read_text().splitlines():
-        line = line.strip()
-        if not line:
-            continue
-        try:
-            out.append(json.loads(line))
-        except json.JSONDecodeError:  # a line cut by an interrupted run
-            continue
-    return out
 
 
 def load_side(spec: str) -> Side:
@@ -85,7 +72,7 @@ def load_side(spec: str) -> Side:
         path = path / "trials.jsonl"
     if not path.is_file():
         raise FileNotFoundError(f"compare: side {spec!r}: no trials file {path}")
-    records = _read_jsonl(path)
+    records = read_records(path)
     if any("scenario" in r for r in records):
         raise ValueError(f"compare: side {spec!r}: {path} holds clutter rounds, which cannot be paired")
     methods = sorted({r["method"] for r in records if "method" in r})

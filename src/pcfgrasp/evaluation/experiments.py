@@ -62,6 +62,7 @@ __all__ = [
     "ExperimentConfig",
     "MethodSpec",
     "default_methods",
+    "read_records",
     "run_clutter_round",
     "run_experiment",
     "run_trial",
@@ -636,7 +637,7 @@ def run_experiment(
     ids = {m: method_fingerprint(m, config.weights_dir) for m in methods}
     sid = setup_id(config)
     records = [
-        r for r in _read_records(path)
+        r for r in read_records(path)
         if r.get("method") in ids and r.get("weights_id") == ids[r["method"]] and r.get("setup_id") == sid
     ]
     for r in records:
@@ -717,7 +718,10 @@ def output_files(out_dir: str | Path, experiment: str) -> dict[str, Path]:
     }
 
 
-def _read_records(path: Path) -> list[dict[str, Any]]:
+def read_records(path: str | Path) -> list[dict[str, Any]]:
+    """The trial records of a ``trials.jsonl`` file (``[]`` when it does not exist); a line cut by an
+    interrupted run is skipped."""
+    path = Path(path)
     if not path.is_file():
         return []
     out = []
