@@ -17,6 +17,7 @@ from pcfgrasp.training.metrics import (
     match_matrix,
     pose_errors,
     width_bin_counts,
+    width_label_consistency,
 )
 
 RZ_PI = np.diag([-1.0, -1.0, 1.0])
@@ -207,3 +208,64 @@ def test_width_bin_counts_analytic_case() -> None:
         width_bin_counts(logits[..., :9], label_bin, label_width, positive)
     with pytest.raises(ValueError, match="positive"):
         width_bin_counts(logits, label_bin, label_width, positive[:, :3])
+
+
+def _consistency_brute(points, cpts, cwidth, cvalid, label_bin, positive, radius):
+    """Per positive point, a Python loop over the contacts: their bins within the radius, then whether the
+    label bin is among the most common."""
+    from pcfgrasp.geometry import WIDTH_BIN_EDGES, WIDTH_BIN_VALUES
+
+    edges = [float(e) for e in WIDTH_BIN_EDGES[1:-1]]
+    hits = count = 0
+    for i in range(points.shape[0]):
+        for j in range(points.shape[1]):
+            if not positive[i, j]:
+                continue
+            count += 1
+            hist = [0] * len(WIDTH_BIN_VALUES)
+            for k in range(cpts.shape[1]):
+                if cvalid[i, k] and float(np.linalg.norm(points[i, j] - cpts[i, k])) < radius:
+                    hist[sum(float(cwidth[i, k]) >= e for e in edges)] += 1
+            hits += max(hist) > 0 and hist[int(label_bin[i, j])] == max(hist)
+    return hits, count
+
+
+def test_width_label_consistency_matches_brute_force() -> None:
+    from pcfgrasp.training.labels import ContactSet, point_labels
+
+    rng = np.random.default_rng(5)
+    b, n, c, radius = 2, 60, 600, 0.012
+    points = rng.uniform(-0.03, 0.03, size=(b, n, 3))
+    cpts = rng.uniform(-0.03, 0.03, size=(b, c, 3))
+    cwidth = rng.choice([0.004, 0.02, 0.06], size=(b, c))  # three bins, so ties and majorities both occur
+    cvalid = rng.random((b, c)) < 0.8
+    t = {k: torch.from_numpy(v) for k, v in dict(p=points, cp=cpts, w=cwidth, v=cvalid).items()}
+    zeros = torch.zeros(b, c, 3, dtype=torch.float64)
+    lab = point_labels(t["p"], ContactSet(t["cp"], zeros, zeros, t["w"], t["v"]), radius)
+    got = width_label_consistency(t["p"], t["cp"], t["w"], t["v"], lab.width_bin, lab.positive, radius)
+    hits, count = _consistency_brute(points, cpts, cwidth, cvalid, lab.width_bin.numpy(),
+                                     lab.positive.numpy(), radius)
+    assert count > 20 and 0 < hits < count  # a test that can fail: neither all nor none consistent
+    assert got == {"width_consistent": float(hits), "width_count": float(count)}
+
+
+def test_width_label_consistency_analytic_case() -> None:
+    # one point, three contacts within 1 cm: two of width 2 cm, one (the nearest) of 6 cm
+    p = torch.zeros(1, 1, 3)
+    cp = torch.tensor([[[0.001, 0.0, 0.0], [0.004, 0.0, 0.0], [0.0, 0.005, 0.0]]])
+    w = torch.tensor([[0.06, 0.02, 0.02]])
+    v = torch.ones(1, 3, dtype=torch.bool)
+    pos = torch.ones(1, 1, dtype=torch.bool)
+    from pcfgrasp.geometry import width_to_bin
+
+    nearest_bin = width_to_bin(torch.tensor([[0.06]]))
+    assert width_label_consistency(p, cp, w, v, nearest_bin, pos, 0.01)["width_consistent"] == 0.0
+    assert width_label_consistency(p, cp, w, v, width_to_bin(torch.tensor([[0.02]])), pos, 0.01) == {
+        "width_consistent": 1.0, "width_count": 1.0}
+    # the two 2 cm contacts invalid: the nearest's bin is the only one left
+    v2 = torch.tensor([[True, False, False]])
+    assert width_label_consistency(p, cp, w, v2, nearest_bin, pos, 0.01)["width_consistent"] == 1.0
+    with pytest.raises(ValueError, match="contact_width"):
+        width_label_consistency(p, cp, w[:, :2], v, nearest_bin, pos, 0.01)
+    with pytest.raises(ValueError, match="radius"):
+        width_label_consistency(p, cp, w, v, nearest_bin, pos, 0.0)

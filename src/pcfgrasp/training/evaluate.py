@@ -15,7 +15,10 @@ training), broken down per category. :func:`evaluate_grasp_network` runs a netwo
 - ``width_accuracy``: the share of the positive network points (within ``label_radius`` of a label
   contact, as in training) whose argmax width bin is their label bin, and ``width_mae_mm``, the mean
   absolute error between the argmax bin's width and the label width in millimetres
-  (:func:`pcfgrasp.training.metrics.width_bin_counts`);
+  (:func:`pcfgrasp.training.metrics.width_bin_counts`); ``width_consistency``, from the labels alone: the
+  share of those points whose label bin is the most common bin of all the label contacts within the radius
+  (:func:`pcfgrasp.training.metrics.width_label_consistency`, an estimate of the width accuracy a network
+  can reach when it cannot tell apart contacts closer than the radius);
 - ``views``, ``label_grasps`` and ``width_points`` (the counts behind them).
 
 Within a category the rates are micro averages (total hits over total counts); the ``unseen``, ``seen``
@@ -44,7 +47,13 @@ from pcfgrasp.data.shards import ShardReader
 from pcfgrasp.models.fast import autocast_context
 from pcfgrasp.training.dataset import TrainingSamples, ViewDataset, collate_views
 from pcfgrasp.training.labels import DEFAULT_LABEL_RADIUS, expand_contact_pairs, point_labels
-from pcfgrasp.training.metrics import grasp_coverage, grasp_precision, label_grasp_poses, width_bin_counts
+from pcfgrasp.training.metrics import (
+    grasp_coverage,
+    grasp_precision,
+    label_grasp_poses,
+    width_bin_counts,
+    width_label_consistency,
+)
 
 __all__ = [
     "EvalConfig",
@@ -152,6 +161,7 @@ def _rates(counts: Mapping[str, float], config: EvalConfig) -> dict[str, float]:
     out["width_points"] = float(wn)
     out["width_accuracy"] = counts["width_hits"] / wn if wn else math.nan
     out["width_mae_mm"] = 1000.0 * counts["width_abs_error"] / wn if wn else math.nan
+    out["width_consistency"] = counts["width_consistent"] / wn if wn else math.nan
     for k in config.top_k:
         n = counts[f"pc@{k}"]
         out[f"precision@{k}"] = counts[f"ph@{k}"] / n if n else math.nan
@@ -202,7 +212,7 @@ def evaluate_grasp_network(
     max_angle = math.radians(config.max_angle_deg)
     keys = ["views", "labels", *(f"{p}@{k}" for k in config.top_k for p in ("ph", "pc"))]
     keys += [f"ch@{t:g}" for t in config.score_thresholds]
-    keys += ["width_hits", "width_count", "width_abs_error"]
+    keys += ["width_hits", "width_count", "width_abs_error", "width_consistent"]
     counts: dict[str, dict[str, float]] = {}
     was_training = model.training
     model.eval()
@@ -234,6 +244,15 @@ def evaluate_grasp_network(
                 )
                 for key, value in width.items():
                     c[key] += value
+                c["width_consistent"] += width_label_consistency(
+                    out.points[b : b + 1].float(),
+                    contacts.points[b : b + 1],
+                    contacts.width[b : b + 1],
+                    contacts.valid[b : b + 1],
+                    point_lab.width_bin[b : b + 1],
+                    point_lab.positive[b : b + 1],
+                    config.label_radius,
+                )["width_consistent"]
                 for k in config.top_k:
                     hits, n = grasp_precision(poses[b], scores[b], lab, k, config.max_distance, max_angle)
                     c[f"ph@{k}"] += hits
@@ -325,7 +344,7 @@ def format_table(results: Mapping[str, Mapping[str, Any]], metrics: Sequence[str
     metrics = list(metrics) if metrics else [
         k
         for k in next(iter(first["groups"].values()))
-        if k.startswith(("precision@", "coverage@", "width_acc"))
+        if k.startswith(("precision@", "coverage@", "width_acc", "width_cons"))
     ]
     groups = [g for g in GROUPS if g in first["groups"]]
     head = ["network", *(f"{g} {m}" for g in groups for m in metrics)]

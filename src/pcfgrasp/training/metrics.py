@@ -30,6 +30,12 @@ separately so that batches and processes can be summed before dividing.
   point's label bin (:func:`width_bin_counts`); with it the mean absolute error between the argmax bin's
   width and the label width. Positives are the network points within the label radius of a contact
   (:func:`pcfgrasp.training.labels.point_labels`), the points the width loss trains.
+- **width label consistency** (per positive network point, labels only): whether the point's label bin
+  (its nearest contact's) is the most common bin among *all* the label contacts within the label radius
+  (:func:`width_label_consistency`). A network whose features cannot tell apart contacts closer than the
+  radius can at best predict that most common bin, so this share estimates the ceiling of width accuracy
+  for such a network; where it is low, the labels themselves disagree about the width at a point
+  (contacts of grasps at several orientations).
 
 Label grasps are the successful grasps of the view's object, rebuilt from their contact pairs
 (:func:`label_grasp_poses`, exactly the stored grasps), in the same centred camera frame as the
@@ -42,7 +48,7 @@ import math
 
 import torch
 
-from pcfgrasp.geometry import WIDTH_BIN_VALUES, grasp_poses
+from pcfgrasp.geometry import WIDTH_BIN_VALUES, grasp_poses, width_to_bin
 from pcfgrasp.ops import chamfer_distance
 
 __all__ = [
@@ -54,6 +60,7 @@ __all__ = [
     "match_matrix",
     "pose_errors",
     "width_bin_counts",
+    "width_label_consistency",
 ]
 
 
@@ -275,6 +282,68 @@ def width_bin_counts(
         "width_count": float(pos.sum()),
         "width_abs_error": float(err.sum()),
     }
+
+
+def width_label_consistency(
+    points: torch.Tensor,
+    contact_points: torch.Tensor,
+    contact_width: torch.Tensor,
+    contact_valid: torch.Tensor,
+    label_bin: torch.Tensor,
+    positive: torch.Tensor,
+    radius: float,
+) -> dict[str, float]:
+    """How often a point's width label is the most common width bin of the label contacts around it.
+
+    For every positive point, the width bins of all valid contacts closer than ``radius`` (strictly, as
+    :func:`~pcfgrasp.training.labels.point_labels`) are counted; the point is consistent when its label bin
+    is among the most common ones (ties count as consistent, so the share is an optimistic ceiling).
+
+    Args:
+        points: (B, N, 3) network points, metres.
+        contact_points: (B, C, 3) label contacts, same frame (``ContactSet.points``).
+        contact_width: (B, C) their grasp widths, metres.
+        contact_valid: (B, C) bool, the contacts that exist.
+        label_bin: (B, N) int64 label bin of every point (``PointLabels.width_bin``).
+        positive: (B, N) bool, the labelled points (``PointLabels.positive``).
+        radius: the label radius, metres (> 0).
+
+    Returns:
+        ``{"width_consistent", "width_count"}``: consistent positives and positives (sum over batches,
+        then divide).
+    """
+    if points.dim() != 3 or points.shape[-1] != 3:
+        raise ValueError(f"points: expected shape (B, N, 3), got {tuple(points.shape)}")
+    b, n = points.shape[:2]
+    if contact_points.dim() != 3 or contact_points.shape[0] != b or contact_points.shape[-1] != 3:
+        raise ValueError(f"contact_points: expected shape ({b}, C, 3), got {tuple(contact_points.shape)}")
+    c = contact_points.shape[1]
+    for name, t, shape in (("contact_width", contact_width, (b, c)), ("contact_valid", contact_valid, (b, c)),
+                           ("label_bin", label_bin, (b, n)), ("positive", positive, (b, n))):
+        if tuple(t.shape) != shape:
+            raise ValueError(f"{name}: expected shape {shape}, got {tuple(t.shape)}")
+    if not float(radius) > 0:
+        raise ValueError(f"radius: expected a positive number of metres, got {radius!r}")
+    consistent = 0
+    count = 0
+    bins = len(WIDTH_BIN_VALUES)
+    with torch.no_grad():
+        for i in range(b):
+            pos = positive[i].bool()
+            if not pos.any():
+                continue
+            cv = contact_valid[i].bool()
+            cp = contact_points[i][cv].float()
+            cb = width_to_bin(contact_width[i][cv].float())
+            p = points[i][pos].float()
+            near = torch.cdist(p, cp) < float(radius)  # (P, C')
+            hist = near.float() @ torch.nn.functional.one_hot(cb, bins).float()  # (P, bins)
+            lab = label_bin[i][pos].long()
+            best = hist.max(dim=1).values
+            own = hist.gather(1, lab[:, None])[:, 0]
+            consistent += int(((own >= best) & (best > 0)).sum())
+            count += int(pos.sum())
+    return {"width_consistent": float(consistent), "width_count": float(count)}
 
 
 def chamfer_l1(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
