@@ -98,6 +98,16 @@ def test_resumed_duplicates_keep_the_last_record(tmp_path):
     assert len(side.records) == 1 and side.records[0]["outcome"] == "success"
 
 
+def test_a_side_is_the_version_written_last(tmp_path):
+    cats = ["apple"] * 4
+    old = [dict(r, weights_id="w1", setup_id="s") for r in _records("pcf", ["empty"] * 4, cats)]
+    new = [dict(r, weights_id="w2", setup_id="s") for r in _records("pcf", ["success"] * 3, cats[:3])]
+    _write(tmp_path / "a.jsonl", old + new)
+    side = load_side(str(tmp_path / "a.jsonl"))
+    assert side.weights_id == "w2" and len(side.records) == 3
+    assert all(r["outcome"] == "success" for r in side.records)
+
+
 def test_bad_sides(tmp_path):
     cats = ["apple", "apple"]
     _write(tmp_path / "two" / "trials.jsonl", _records("pcf", ["success"] * 2, cats)

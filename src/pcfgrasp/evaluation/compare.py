@@ -42,11 +42,15 @@ class Side:
         label: how the side is named in the output (``DIR:METHOD``).
         method: the method name in the records.
         records: its single-object trial records (dicts as written to ``trials.jsonl``), one per trial.
+        weights_id, setup_id: the version of the method the records are from (``None`` in records
+            without them).
     """
 
     label: str
     method: str
     records: tuple[dict[str, Any], ...]
+    weights_id: str | None = None
+    setup_id: str | None = None
 
 
 def load_side(spec: str) -> Side:
@@ -57,7 +61,9 @@ def load_side(spec: str) -> Side:
             by ``:METHOD``.
 
     Returns:
-        The :class:`Side`; when a trial key occurs several times (a resumed run), the last record wins.
+        The :class:`Side`. Where the file holds the method under several weights or settings
+        (``weights_id``, ``setup_id``), only the version of its last record is taken; where a trial key
+        occurs several times within it, the last record wins.
 
     Raises:
         FileNotFoundError: no trials file at the path.
@@ -82,11 +88,17 @@ def load_side(spec: str) -> Side:
         method = methods[0]
     if method not in methods:
         raise ValueError(f"compare: side {spec!r}: method {method!r} not in {path} (it holds {methods})")
+    mine = [
+        r for r in records if r.get("method") == method and all(k in r for k in TRIAL_KEY) and "outcome" in r
+    ]
+    # a folder may hold the method under several weights or settings (a run resumed after the weights
+    # changed): the side is the version written last
+    version = (mine[-1].get("weights_id"), mine[-1].get("setup_id")) if mine else (None, None)
     latest: dict[tuple, dict[str, Any]] = {}
-    for r in records:
-        if r.get("method") == method and all(k in r for k in TRIAL_KEY) and "outcome" in r:
+    for r in mine:
+        if (r.get("weights_id"), r.get("setup_id")) == version:
             latest[tuple(r[k] for k in TRIAL_KEY)] = r
-    return Side(f"{path_s}:{method}", method, tuple(latest.values()))
+    return Side(f"{path_s}:{method}", method, tuple(latest.values()), *version)
 
 
 def sign_test_p(wins: int, losses: int) -> float:
@@ -161,6 +173,8 @@ def compare_records(a: Side, b: Side) -> dict[str, Any]:
     out: dict[str, Any] = dict(
         a=a.label,
         b=b.label,
+        a_version=dict(weights_id=a.weights_id, setup_id=a.setup_id),
+        b_version=dict(weights_id=b.weights_id, setup_id=b.setup_id),
         overall=_tally(succ.values()),
         unseen=_tally(v for k, v in succ.items() if k[1] in UNSEEN_CATEGORIES),
         seen=_tally(v for k, v in succ.items() if k[1] not in UNSEEN_CATEGORIES),
@@ -190,7 +204,9 @@ def comparison_markdown(c: dict[str, Any]) -> str:
     unseen, seen and overall rows) with the failure causes of both sides below it."""
     unpaired = c["only_a"] or c["only_b"]
     lines = [
-        f"A = `{c['a']}`, B = `{c['b']}`: {c['overall']['n']} paired trials"
+        f"A = `{c['a']}` (weights {c['a_version']['weights_id']}, setup {c['a_version']['setup_id']}), "
+        f"B = `{c['b']}` (weights {c['b_version']['weights_id']}, setup {c['b_version']['setup_id']}): "
+        f"{c['overall']['n']} paired trials"
         + (f" ({c['only_a']} only in A, {c['only_b']} only in B, left out)" if unpaired else ""),
         "",
         "| category | n | A % | B % | B won | B lost | p (sign test) |",
