@@ -11,7 +11,7 @@ from pcfgrasp.models import read_config
 from pcfgrasp.models.pretrained import weights_dir
 
 SHIPPED = {"default": "pcf", "compact_pointnet": "pointnet", "compact_on_completion": "on_completion",
-           "v2ft": "pcf", "refit_width": "pcf"}
+           "v2ft": "pcf", "round3": "pcf", "round3_pointnet": "pointnet"}
 
 
 @pytest.fixture(autouse=True)
@@ -27,6 +27,19 @@ def test_shipped_files_fit_the_budget():
         cfg = read_config(root / f"{name}_grasp.safetensors")
         assert cfg.variant == variant and cfg.size == "compact"
     assert (root / "MODEL_CARD.md").is_file()
+
+
+@pytest.mark.parametrize("new, old", [("default", "round3"), ("compact_pointnet", "round3_pointnet")])
+def test_width_refits_change_only_the_width_head(new, old):
+    """``default`` and ``compact_pointnet`` are the round-3 networks with their width heads refitted on
+    data v2 (model card): every other tensor is the same."""
+    from safetensors.numpy import load_file
+
+    a = load_file(weights_dir() / f"{new}_grasp.safetensors")
+    b = load_file(weights_dir() / f"{old}_grasp.safetensors")
+    assert a.keys() == b.keys()
+    changed = {k for k in a if not np.array_equal(a[k], b[k])}
+    assert changed and all(k.startswith("heads.width.") for k in changed)
 
 
 @pytest.mark.parametrize("name", list(SHIPPED))
