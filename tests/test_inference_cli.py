@@ -125,12 +125,15 @@ def test_predict_filters_collisions_by_default(files, tmp_path, capsys) -> None:
     argv = ["predict", str(files["npz"]), "--segment-id", "1", "--checkpoint", str(files["ckpt"]),
             "--max-grasps", "50", "--quiet"]
     runs = {}
-    for name, extra in (("default", []), ("off", ["--no-collision"])):
+    for name, extra in (("default", []), ("off", ["--no-collision"]), ("loose", ["--no-opening-fit-check"])):
         rc, _, err = _run([*argv, "--out", str(tmp_path / name), *extra], capsys)
         assert rc == 0, err
         runs[name] = json.loads((tmp_path / name / "grasps.json").read_text())
     assert runs["default"]["metadata"]["config"]["collision"] is True
     assert runs["off"]["metadata"]["config"]["collision"] is False
+    assert runs["default"]["metadata"]["config"]["opening_fit_check"] is True
+    assert runs["loose"]["metadata"]["config"]["opening_fit_check"] is False
+    assert len(runs["default"]["grasps"]) <= len(runs["loose"]["grasps"])
     assert len(runs["default"]["grasps"]) < len(runs["off"]["grasps"]) == 50
 
 
@@ -231,6 +234,8 @@ def _bad_inputs(files: dict[str, Path], tmp: Path) -> list[tuple[str, list[str],
         ("NaN camera-to-robot", [str(cloud), "--camera-to-robot", str(tmp / "T_nan.txt")], "NaN"),
         ("missing camera-to-robot", [str(cloud), "--camera-to-robot", str(tmp / "T_none.json")], "no such"),
         ("reachability without transform", [str(cloud), "--reachability"], "--camera-to-robot"),
+        ("fit check off without the full opening",
+         [str(cloud), "--opening", "auto", "--no-opening-fit-check"], "opening_fit_check"),
         ("no weights installed", [str(cloud)], "not installed"),
         ("missing checkpoint", [str(cloud), "--checkpoint", str(tmp / "none.safetensors")], "no such"),
     ]

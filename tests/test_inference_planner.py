@@ -289,6 +289,24 @@ def test_auto_opening_opens_fully_only_where_that_is_free(planner, scene) -> Non
     assert np.allclose(planner.with_config(opening="auto").plan(pts).openings, 0.08)
 
 
+def test_opening_fit_check_off_checks_only_the_fully_open_hand() -> None:
+    # the shipped network on the demo mug: its width head predicts 4 mm for most rim points, so many
+    # grasps are free fully open but not at the predicted opening
+    trained = GraspPlanner.from_pretrained("default", device="cpu", config=PlannerConfig(precision="fp32"))
+    mug = demo_scene("mug", seed=0)
+    pts = _object_points(mug)
+    kw = dict(collision=True, max_grasps=30, max_filter_checks=512)
+    fit = trained.with_config(**kw).plan(pts)
+    loose = trained.with_config(opening_fit_check=False, **kw).plan(pts)
+    assert len(loose) > len(fit)
+    assert np.allclose(loose.openings, 0.08) and collision_filter(loose.poses, loose.openings, pts).all()
+    predicted = np.minimum(loose.widths + 0.005, 0.08)
+    assert not collision_filter(loose.poses, predicted, pts).all()  # some do not fit as predicted
+    assert collision_filter(fit.poses, np.minimum(fit.widths + 0.005, 0.08), pts).all()
+    with pytest.raises(ValueError, match="opening_fit_check"):
+        PlannerConfig(opening="predicted", opening_fit_check=False)
+
+
 def test_closing_filter_keeps_grasps_that_close_on_the_object(planner, scene) -> None:
     pts = _object_points(scene)
     p = planner.with_config(closing_min_points=5, max_grasps=10, max_filter_checks=64)

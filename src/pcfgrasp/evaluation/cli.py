@@ -51,6 +51,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "auto (network planners: fully open where that is collision-free, else predicted)",
         )
         p.add_argument(
+            "--no-opening-fit-check",
+            action="store_true",
+            help="with --opening full, the network and cgn planners check only the fully open hand for "
+            "collisions, not also the hand at the predicted opening",
+        )
+        p.add_argument(
             "--closing-min-points",
             type=int,
             default=0,
@@ -102,6 +108,7 @@ def _run(args: argparse.Namespace) -> int:
         workers=args.workers,
         collision_filter=not args.no_collision_filter,
         opening=args.opening,
+        opening_fit_check=not args.no_opening_fit_check,
         closing_min_points=args.closing_min_points,
         collision_hand=args.collision_hand,
         cell=CellConfig(noise=args.noise),

@@ -182,6 +182,8 @@ class ExperimentConfig:
             predicted opening, ``PlannerConfig.opening="auto"``; the antipodal baseline as
             ``"predicted"``). The antipodal baseline checks its collisions at its measured opening either
             way.
+        opening_fit_check: the network and cgn planners' ``PlannerConfig.opening_fit_check`` (with
+            ``opening="full"``, also check the hand at the predicted opening; default ``True``).
         closing_min_points: the network planners' ``PlannerConfig.closing_min_points`` (reject grasps with
             fewer observed object points between the open fingers; 0: off).
         collision_hand: the network planners' ``PlannerConfig.collision_hand`` (``"box"`` or ``"hull"``).
@@ -201,6 +203,7 @@ class ExperimentConfig:
     collision_filter: bool = True
     max_grasps: int = 20
     opening: str = "full"
+    opening_fit_check: bool = True
     closing_min_points: int = 0
     collision_hand: str = "box"
     cell: CellConfig = field(default_factory=CellConfig)
@@ -237,6 +240,12 @@ class ExperimentConfig:
             raise ValueError(f"seed: expected a non-negative integer, got {self.seed!r}")
         if self.opening not in ("full", "predicted", "auto"):
             raise ValueError(f"opening: expected 'full', 'predicted' or 'auto', got {self.opening!r}")
+        if not isinstance(self.opening_fit_check, bool):
+            raise ValueError(f"opening_fit_check: expected True or False, got {self.opening_fit_check!r}")
+        if not self.opening_fit_check and self.opening != "full":
+            raise ValueError(
+                f"opening_fit_check: False is only possible with opening='full', got {self.opening!r}"
+            )
         if not isinstance(self.cell, CellConfig):
             raise ValueError(f"cell: expected a CellConfig, got {type(self.cell).__name__}")
 
@@ -269,17 +278,19 @@ def make_planner(
     opening: str = "full",
     closing_min_points: int = 0,
     collision_hand: str = "box",
+    opening_fit_check: bool = True,
 ) -> Any:
     """The planner of a method (cached per process): an object with ``plan(depth=, K=, segmap=, ...)``.
 
-    ``opening``, ``closing_min_points`` and ``collision_hand`` are the network planners' ``PlannerConfig``
-    fields (the antipodal baseline ignores them); the ``cgn`` planners take the same ``PlannerConfig``.
+    ``opening``, ``closing_min_points``, ``collision_hand`` and ``opening_fit_check`` are the network
+    planners' ``PlannerConfig`` fields (the antipodal baseline ignores them); the ``cgn`` planners take the
+    same ``PlannerConfig``.
 
     Raises:
         pcfgrasp.models.pretrained.WeightsNotFoundError: a network method whose weights are not installed.
         pcfgrasp.peers.cgn.PeerUnavailableError: a ``cgn`` method whose package is not installed.
     """
-    key = (spec.name, weights_dir, collision, opening, closing_min_points, collision_hand)
+    key = (spec.name, weights_dir, collision, opening, closing_min_points, collision_hand, opening_fit_check)
     if key in _PLANNERS:
         return _PLANNERS[key]
     if spec.kind == "antipodal":
@@ -295,6 +306,7 @@ def make_planner(
             reachability=spec.reachability,
             collision=collision,
             opening=opening,
+            opening_fit_check=opening_fit_check,
             closing_min_points=closing_min_points,
             collision_hand=collision_hand,
         )
@@ -368,11 +380,11 @@ def method_fingerprint(name: str, weights_dir: str | None = None) -> str:
 
 def setup_id(config: ExperimentConfig) -> str:
     """A short id (12 hex digits) of the settings that change a trial's outcome besides its key and the
-    method's weights: the seed, the collision filter, ``max_grasps``, the opening, the closing filter and
-    the collision filter's hand model (these two only when not the original, so that the ids of earlier
-    runs stay valid), the cell (except the camera placement, which is part of the key) and, with the
-    sensor noise model, its parameters. Experiments that differ only in their lists (methods, categories,
-    trials, cameras, scenarios) or worker count share it, and so share trials."""
+    method's weights: the seed, the collision filter, ``max_grasps``, the opening, the closing filter, the
+    collision filter's hand model and the opening fit check (these three only when not the original, so that
+    the ids of earlier runs stay valid), the cell (except the camera placement, which is part of the key)
+    and, with the sensor noise model, its parameters. Experiments that differ only in their lists
+    (methods, categories, trials, cameras, scenarios) or worker count share it, and so share trials."""
     d = config.to_dict()
     cell = dict(d["cell"])
     cell.pop("camera", None)
@@ -382,6 +394,8 @@ def setup_id(config: ExperimentConfig) -> str:
         keep["closing_min_points"] = d["closing_min_points"]
     if d.get("collision_hand", "box") != "box":
         keep["collision_hand"] = d["collision_hand"]
+    if not d.get("opening_fit_check", True):
+        keep["opening_fit_check"] = False
     if cell.get("noise") == "sensor":
         # the sensor model's parameters (its depth-scale error was 10x too large before 2026-12-16):
         # trials with another model are not reused
@@ -441,7 +455,7 @@ def run_trial(
             else:
                 planner = make_planner(
                     spec, config.weights_dir, config.collision_filter, config.opening,
-                    config.closing_min_points, config.collision_hand,
+                    config.closing_min_points, config.collision_hand, config.opening_fit_check,
                 )
             t1 = time.perf_counter()
             res, err = _plan(planner, obs, oid, config.max_grasps)
@@ -528,7 +542,7 @@ def run_clutter_round(
     spec = METHODS[method]
     planner = make_planner(
         spec, config.weights_dir, config.collision_filter, config.opening, config.closing_min_points,
-        config.collision_hand,
+        config.collision_hand, config.opening_fit_check,
     )
     t0 = time.perf_counter()
     with RobotCell(config.trial_cell("opposite"), seed=seed) as cell:

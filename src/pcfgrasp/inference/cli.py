@@ -169,6 +169,9 @@ def _add_planner_arguments(p: argparse.ArgumentParser) -> None:
     s.add_argument("--opening", choices=("full", "predicted", "auto"), default=d.opening,
                    help="commanded finger opening: full (0.08 m, default), predicted by the width head, or "
                         "auto (full where the open hand is collision-free, else predicted)")
+    s.add_argument("--no-opening-fit-check", action="store_true",
+                   help="with --opening full, check only the fully open hand for collisions, not also the "
+                        "hand at the predicted opening")
     s.add_argument("--collision-hand", choices=("box", "hull"), default=d.collision_hand,
                    help=f"collision filter's hand body: box or convex hull (default {d.collision_hand})")
     s.add_argument("--closing-min-points", type=int, default=d.closing_min_points, metavar="N",
@@ -197,6 +200,7 @@ def _planner_config(args: argparse.Namespace, collision: bool, **pre: Any) -> An
         score_filter=not args.no_score_filter,
         robot_base_xy=tuple(args.robot_base),
         opening=args.opening,
+        opening_fit_check=not args.no_opening_fit_check,
         collision=collision,
         closing_min_points=args.closing_min_points,
         collision_hand=args.collision_hand,

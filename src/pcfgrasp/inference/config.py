@@ -60,6 +60,10 @@ class PlannerConfig:
             grasp: fully open where the fully open hand is collision-free, else the predicted opening;
             the predicted opening must be free either way; without the collision filter the same as
             ``"full"``). The predicted width is returned in ``PlanResult.widths`` in every case.
+        opening_fit_check: with ``opening="full"``, also require the hand at the *predicted* opening to
+            be collision-free (the network's grasp fits the object), as well as the fully open hand
+            (default ``True``); ``False`` checks only the fully open hand, the opening the robot uses.
+            Only meaningful with ``"full"`` (``"predicted"`` and ``"auto"`` need the predicted opening).
 
     Collision filter (beyond the paper, :func:`~pcfgrasp.inference.filters.collision_filter`):
         collision: reject grasps whose open hand or straight approach path holds scene points (default
@@ -109,6 +113,7 @@ class PlannerConfig:
     score_position: str = "base"
     # -- opening (a departure from the paper: it commands the predicted opening)
     opening: str = "full"
+    opening_fit_check: bool = True
     # -- collision filter (beyond the paper)
     collision: bool = True
     collision_approach: float = 0.1
@@ -135,8 +140,13 @@ class PlannerConfig:
         for name, choices in (("precision", PRECISIONS), ("opening", OPENINGS),
                               ("score_position", ("base", "contact")), ("collision_hand", HAND_MODELS)):
             check_choice(getattr(self, name), name, choices)
-        for name in ("score_filter", "collision", "reachability"):
+        for name in ("score_filter", "collision", "reachability", "opening_fit_check"):
             check_bool(getattr(self, name), name)
+        if not self.opening_fit_check and self.opening != "full":
+            raise ValueError(
+                f"opening_fit_check: False is only possible with opening='full' (got opening="
+                f"{self.opening!r}, which commands or falls back to the predicted opening)"
+            )
         for name, lowest in (("max_grasps", 1), ("collision_min_points", 1), ("collision_max_points", 1),
                              ("closing_min_points", 0), ("max_filter_checks", 1), ("seed", 0),
                              ("threads", 0)):

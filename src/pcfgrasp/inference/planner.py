@@ -608,11 +608,13 @@ def filter_and_select(
     openings_all = predicted
     checked: tuple[np.ndarray, ...] = (predicted,)
     if cfg.opening in ("full", "auto"):
-        # the hand opens fully, and the collision filter checks it both fully open (what the robot
-        # does) and at the predicted opening (the object fits the network's grasp); "auto" falls back
-        # to the predicted opening where only that one is free (the check writes into openings_all)
+        # the hand opens fully, and the collision filter checks it fully open (what the robot does)
+        # and, unless opening_fit_check is off, at the predicted opening (the object fits the network's
+        # grasp); "auto" falls back to the predicted opening where only that one is free (the check
+        # writes into openings_all)
         openings_all = np.full_like(predicted, MAX_OPENING)
-        checked = (predicted, openings_all)
+        fit = cfg.opening == "auto" or cfg.opening_fit_check
+        checked = (predicted, openings_all) if fit else (openings_all,)
     final_all = scores
     if T_robot_camera is not None and cfg.score_filter:
         final_all = score_filter(poses, scores, T_robot_camera, cfg.robot_base_xy, cfg.score_position)
