@@ -359,8 +359,11 @@ def test_options_are_checked(client, cloud) -> None:
     r = client.post("/v1/plan/points?collision=false&max_grasps=2", content=body, headers=NPZ)
     assert r.status_code == 200 and len(r.json()["grasps"]) == 2
     assert r.json()["metadata"]["config"]["max_grasps"] == 2
+    r = client.post("/v1/plan/points?opening_fit_check=false", content=body, headers=NPZ)
+    assert r.status_code == 200 and r.json()["metadata"]["config"]["opening_fit_check"] is False
     for query, message in (
         ("opening=half", "opening: expected one of"),
+        ("opening=auto&opening_fit_check=false", "opening_fit_check: False is only possible"),
         ("threads=4", "threads: unknown option"),
         ("collision=maybe", "collision: expected true or false, got 'maybe'"),
         ("max_grasps=1&max_grasps=2", "max_grasps: given more than once"),

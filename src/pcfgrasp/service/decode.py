@@ -107,6 +107,7 @@ def _xy(value: str, name: str) -> tuple[float, float]:
 OPTIONS: dict[str, Any] = {
     "max_grasps": _integer,
     "opening": _text,
+    "opening_fit_check": _boolean,
     "collision": _boolean,
     "collision_hand": _text,
     "score_threshold": _real,
