@@ -40,6 +40,19 @@ def test_every_method_of_every_experiment_is_known():
         assert all(m in METHODS for m in methods)
 
 
+def test_sim_cli_has_one_command_per_experiment():
+    import argparse
+
+    from pcfgrasp.evaluation.cli import register
+
+    sub = argparse.ArgumentParser().add_subparsers()
+    register(sub)
+    sim = sub.choices["sim"]
+    commands = next(a for a in sim._actions if isinstance(a, argparse._SubParsersAction)).choices
+    assert set(EXPERIMENTS) <= set(commands)
+    assert set(commands) - set(EXPERIMENTS) == {"methods", "compare"}
+
+
 @pytest.mark.slow
 def test_same_scene_for_every_method():
     cfg = ExperimentConfig(methods=("random_pcf", "antipodal"), categories=("apple",), trials=1, workers=1,

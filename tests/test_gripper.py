@@ -104,3 +104,29 @@ def test_hand_and_tcp_frames_match_the_panda_urdf_forward_kinematics() -> None:
         pb.disconnect(cid)
     with pytest.raises(ValueError, match=r"^poses: expected shape"):
         tcp_poses(np.eye(3))
+
+
+def test_hand_meshes_from_a_pybullet_data_copy(tmp_path, monkeypatch) -> None:
+    """PCFGRASP_PYBULLET_DATA: the hand's meshes from a folder laid out as pybullet_data (no pybullet)."""
+    import shutil
+
+    from pcfgrasp import gripper
+
+    src = gripper.pybullet_data_dir()
+    for kind in ("collision", "visual"):
+        dst = tmp_path / "franka_panda" / "meshes" / kind
+        dst.mkdir(parents=True)
+        for part in ("hand", "finger"):
+            shutil.copy(f"{src}/franka_panda/meshes/{kind}/{part}.obj", dst)
+    expected = gripper._load_part("collision", "hand")
+    monkeypatch.setenv("PCFGRASP_PYBULLET_DATA", str(tmp_path))
+    gripper._load_part.cache_clear()
+    try:
+        assert gripper.pybullet_data_dir() == str(tmp_path)
+        got = gripper._load_part("collision", "hand")
+        np.testing.assert_array_equal(got.vertices, expected.vertices)
+        monkeypatch.setenv("PCFGRASP_PYBULLET_DATA", str(tmp_path / "missing"))
+        with pytest.raises(FileNotFoundError, match="PCFGRASP_PYBULLET_DATA"):
+            gripper.pybullet_data_dir()
+    finally:
+        gripper._load_part.cache_clear()

@@ -42,7 +42,17 @@ SYMMETRIC_CONTROL_POINTS: np.ndarray = CONTROL_POINTS[[0, 2, 1, 4, 3]]
 
 
 def pybullet_data_dir() -> str:
-    """Directory of the installed ``pybullet_data`` package (raises ImportError if pybullet is missing)."""
+    """Directory of the installed ``pybullet_data`` package (raises ImportError if pybullet is missing).
+
+    The environment variable ``PCFGRASP_PYBULLET_DATA``, when set, names a folder laid out as
+    ``pybullet_data`` instead: for machines where pybullet cannot be installed but the hand's meshes are
+    needed (data generation on a GPU training machine; ``scripts/gpu_prepare.sh`` copies them).
+    """
+    override = os.environ.get("PCFGRASP_PYBULLET_DATA")
+    if override:
+        if not os.path.isdir(override):
+            raise FileNotFoundError(f"PCFGRASP_PYBULLET_DATA: {override} is not a folder")
+        return override
     import pybullet_data
 
     return pybullet_data.getDataPath()

@@ -7,9 +7,11 @@ from pathlib import Path
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    """Add ``sim table1|table3|cameras|clutter|methods|compare``."""
-    from pcfgrasp.evaluation.experiments import EXPERIMENTS
+    """Add ``sim table1|table3|cameras|clutter|methods|compare``.
 
+    Nothing heavy is imported here (PyBullet only when a simulation runs), so that every other command
+    works on machines without it (e.g. a GPU training machine).
+    """
     parser = subparsers.add_parser("sim", help="simulated robot grasp experiments (Panda arm, PyBullet)")
     sub = parser.add_subparsers(dest="sim_command", metavar="EXPERIMENT")
     helps = {
@@ -18,7 +20,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "cameras": "three camera placements; out-of-workspace failures with and without the filters",
         "clutter": "shelter / close clutter removal (Table II analog); --trials = rounds per scenario",
     }
-    for name in EXPERIMENTS:
+    for name in helps:  # the keys of experiments.EXPERIMENTS (tests/test_evaluation_experiments.py)
         p = sub.add_parser(name, help=helps[name], description=helps[name])
         p.add_argument(
             "--out",

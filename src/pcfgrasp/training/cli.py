@@ -11,6 +11,8 @@ Usage::
     pcfgrasp train export RUN NAME    # a run's best network as shipped weights
     pcfgrasp train evaluate WEIGHTS... --data DIR [--split test] [--out DIR]   # per-category metrics
     pcfgrasp train refit-width WEIGHTS --data DIR --out DIR   # refit the width head on frozen features
+    pcfgrasp train pipeline [--minutes M] [--data DIR] [--runs DIR] [--export-to DIR] ...
+                                      # data, completion, grasp networks in resumable time-boxed calls
 
 ``CONFIG`` is a YAML file or a packaged config name (``completion_compact``, ``compact_pcf``, ...).
 Data-parallel: ``torchrun --nproc_per_node=N -m pcfgrasp train ...`` (``--batch-size`` is per process).
@@ -114,6 +116,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     e.add_argument("name", metavar="NAME", help="weights name, e.g. default or compact_pointnet")
     e.add_argument("--weights-dir", default=None, help="target folder (default: the package's weights/)")
     e.add_argument("--dtype", choices=("float16", "float32"), default="float16", help="storage type")
+    e.add_argument("--own-completion", action="store_true", help="grasp networks: also write their frozen "
+                   "completion network as NAME_completion (instead of sharing default_completion)")
     e.set_defaults(func=_export)
     v = sub.add_parser(
         "evaluate",
@@ -167,6 +171,37 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="completion weights for grasp files saved without theirs (exported weights)")
     r.add_argument("--no-progress", action="store_true", help="no progress bars")
     r.set_defaults(func=_refit_width)
+
+    pl = sub.add_parser(
+        "pipeline",
+        help="data, completion network and grasp networks in resumable, time-boxed calls",
+        description="Generate the data set, train the completion network, then each grasp network, "
+        "stopping when --minutes are spent; run the same command again to continue "
+        "(pcfgrasp.training.pipeline). After each call the best networks so far are exported to --export-to.",
+    )
+    pl.add_argument("--minutes", type=float, default=9.0, help="budget of this call, every stage together "
+                    "(default 9)")
+    pl.add_argument("--reserve-minutes", type=float, default=1.0,
+                    help="kept free for the final validation, checkpoint and export (default 1)")
+    pl.add_argument("--data", default="data/grasp_v2", metavar="DIR", help="data set (generated when it has "
+                    "no manifest.json; default data/grasp_v2)")
+    pl.add_argument("--data-arg", action="append", default=[], metavar="ARG",
+                    help="extra `pcfgrasp data generate` argument (repeatable, e.g. --data-arg=--limit "
+                    "--data-arg=40)")
+    pl.add_argument("--data-workers", type=int, default=None,
+                    help="generation processes (default: every CPU)")
+    pl.add_argument("--completion", default="completion_paper", metavar="CONFIG",
+                    help="completion config (default completion_paper)")
+    pl.add_argument("--grasp", default="paper_pcf,paper_pointnet,paper_on_completion", metavar="CONFIGS",
+                    help="comma-separated grasp configs, trained in this order (default: the paper-size "
+                    "three)")
+    pl.add_argument("--runs", default="runs/pipeline", metavar="DIR", help="run directories (default "
+                    "runs/pipeline)")
+    pl.add_argument("--epochs", type=int, default=None, help="epochs of every stage (default: each config's)")
+    pl.add_argument("--device", default="auto", help="auto (default: CUDA if available), cpu, cuda, cuda:N")
+    pl.add_argument("--export-to", default=None, metavar="DIR", help="weights folder for the best networks")
+    pl.add_argument("--no-progress", action="store_true", help="no progress bars")
+    pl.set_defaults(func=_pipeline)
     parser.set_defaults(func=lambda args: parser.print_help() or 0)
 
 
@@ -243,34 +278,12 @@ def _list_configs(args: argparse.Namespace) -> int:
 
 
 def _export(args: argparse.Namespace) -> int:
-    import torch
-
-    from pcfgrasp.models import CompletionNet, GraspNet, load_model, save_model
-    from pcfgrasp.models.pretrained import pretrained_paths, resolve_model_checkpoint
+    from pcfgrasp.models.pretrained import resolve_model_checkpoint
+    from pcfgrasp.training.export import export_run
 
     src = resolve_model_checkpoint(args.run)
-    model = load_model(src)
-    paths = pretrained_paths(args.name, args.weights_dir)
-    if isinstance(model, CompletionNet):
-        out = save_model(model, paths["completion"], dtype=args.dtype)
-    else:
-        assert isinstance(model, GraspNet)
-        if model.completion is not None:
-            shared = pretrained_paths("default", args.weights_dir)["completion"]
-            if not shared.is_file():
-                raise FileNotFoundError(f"run: no shared completion weights at {shared}; export those first")
-            ref = load_model(shared)
-            mine = model.completion.state_dict()
-            same = ref.config == model.completion.config and all(
-                torch.equal(v.float(), mine[k].float()) for k, v in ref.state_dict().items()
-            )
-            if not same:
-                raise ValueError(
-                    f"run: its frozen completion network differs from {shared}; train it with that "
-                    "completion checkpoint (or export the completion as NAME_completion first)"
-                )
-        out = save_model(model, paths["grasp"], dtype=args.dtype, include_completion=False)
-    print(f"wrote {out} ({out.stat().st_size / 1e6:.1f} MB) from {src}")
+    for out in export_run(src, args.name, args.weights_dir, args.dtype, own_completion=args.own_completion):
+        print(f"wrote {out} ({out.stat().st_size / 1e6:.1f} MB) from {src}")
     return 0
 
 
@@ -377,6 +390,33 @@ def _evaluate(args: argparse.Namespace) -> int:
         charts += [plot_evaluation(results, out / f"evaluation_coverage{t:g}.png", f"coverage@{t:g}")
                    for t in config.score_thresholds]
         print(f"wrote {out / 'evaluation.json'} and {len(charts)} charts")
+    return 0
+
+
+def _pipeline(args: argparse.Namespace) -> int:
+    from pcfgrasp.training.pipeline import PipelineConfig, run_pipeline
+
+    cfg = PipelineConfig(
+        data=args.data,
+        data_args=tuple(args.data_arg),
+        data_workers=args.data_workers,
+        completion=args.completion,
+        grasp=tuple(g for g in args.grasp.split(",") if g),
+        runs=args.runs,
+        epochs=args.epochs,
+        device=args.device,
+        minutes=args.minutes,
+        reserve_minutes=args.reserve_minutes,
+        export_dir=args.export_to,
+        progress=not args.no_progress,
+    )
+    reports = run_pipeline(cfg)
+    for r in reports:
+        print(f"{r.name:24s} {r.status:9s} {r.minutes:6.2f} min  {r.detail}")
+    if any(r.status == "failed" for r in reports):
+        return 1
+    print("pipeline finished" if all(r.status == "finished" for r in reports)
+          else "pipeline not finished: run the same command again to continue")
     return 0
 
 

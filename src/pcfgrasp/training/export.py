@@ -1,0 +1,74 @@
+"""Trained runs as shipped-style weights: ``<name>_grasp.safetensors`` / ``<name>_completion.safetensors``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+
+__all__ = ["export_run"]
+
+
+def export_run(
+    run: str | Path,
+    name: str,
+    weights_dir: str | Path | None = None,
+    dtype: str = "float16",
+    own_completion: bool = False,
+) -> list[Path]:
+    """Write a run's best network (else its last) as weights loadable with
+    ``GraspPlanner.from_pretrained(name, weights_dir=weights_dir)``.
+
+    A completion network is written as ``<name>_completion.safetensors``. A grasp network is written as
+    ``<name>_grasp.safetensors`` without its frozen completion network, which comes from
+    ``<name>_completion.safetensors`` when that is in ``weights_dir`` (or is written now), else from the
+    shared ``default_completion.safetensors``; either must hold exactly the network it was trained with.
+
+    Args:
+        run: a run directory (its ``best/``, else ``last/``) or a checkpoint directory.
+        name: the weights name (e.g. ``default``, ``compact_pointnet``, ``paper_pcf``).
+        weights_dir: the target folder (None: the package's ``weights/``).
+        dtype: storage type, ``"float16"`` (shipped weights) or ``"float32"``.
+        own_completion: for a grasp network with a completion network, also write that network as
+            ``<name>_completion.safetensors`` (for networks trained with a completion network other than
+            the shared default one, e.g. the paper-size ones).
+
+    Returns:
+        The files written.
+
+    Raises:
+        FileNotFoundError: no checkpoint in ``run``, or no completion weights to share.
+        ValueError: the grasp network's frozen completion network differs from the one it would share.
+    """
+    from pcfgrasp.models import CompletionNet, GraspNet, load_model, save_model
+    from pcfgrasp.models.pretrained import pretrained_paths, resolve_model_checkpoint
+
+    src = resolve_model_checkpoint(run)
+    model = load_model(src)
+    paths = pretrained_paths(name, weights_dir)
+    if isinstance(model, CompletionNet):
+        return [save_model(model, paths["completion"], dtype=dtype)]
+    if not isinstance(model, GraspNet):
+        raise ValueError(f"run: {src} holds neither a grasp nor a completion network")
+    written: list[Path] = []
+    if model.completion is not None and own_completion:
+        written.append(save_model(model.completion, paths["completion"], dtype=dtype))
+    elif model.completion is not None:
+        shared = paths["completion"] if paths["completion"].is_file() else None
+        shared = shared or pretrained_paths("default", weights_dir)["completion"]
+        if not shared.is_file():
+            raise FileNotFoundError(
+                f"run: no completion weights to share at {shared}; export those first or pass own_completion"
+            )
+        ref = load_model(shared)
+        mine = model.completion.state_dict()
+        same = ref.config == model.completion.config and all(
+            torch.equal(v.float(), mine[k].float()) for k, v in ref.state_dict().items()
+        )
+        if not same:
+            raise ValueError(
+                f"run: its frozen completion network differs from {shared}; train it with that "
+                f"completion checkpoint, or export it with its own completion network ({name}_completion)"
+            )
+    written.append(save_model(model, paths["grasp"], dtype=dtype, include_completion=False))
+    return written
