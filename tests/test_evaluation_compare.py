@@ -79,6 +79,18 @@ def test_identical_sides_do_not_differ(tmp_path):
     assert c["overall"]["b_wins"] == c["overall"]["b_losses"] == 0 and c["overall"]["p_value"] == 1.0
 
 
+def test_gzip_records_read_as_the_plain_file(tmp_path):
+    import gzip
+
+    recs = _records("pcf", ["success", "empty", "collision"], ["mouse", "apple", "book"])
+    _write(tmp_path / "t.jsonl", recs)
+    with gzip.open(tmp_path / "t.jsonl.gz", "wt", encoding="utf-8") as f:
+        f.write((tmp_path / "t.jsonl").read_text() + '{"method": "pcf", "cut')  # a line cut short
+    plain, packed = load_side(str(tmp_path / "t.jsonl")), load_side(str(tmp_path / "t.jsonl.gz"))
+    assert compare_records(plain, packed)["overall"]["both_fail"] == 2
+    assert compare_records(plain, packed)["overall"]["n"] == 3
+
+
 def test_unpaired_and_mismatched_trials(tmp_path):
     cats = ["bowl"] * 6
     _write(tmp_path / "a.jsonl", _records("pcf", ["success"] * 6, cats))

@@ -733,13 +733,21 @@ def output_files(out_dir: str | Path, experiment: str) -> dict[str, Path]:
 
 
 def read_records(path: str | Path) -> list[dict[str, Any]]:
-    """The trial records of a ``trials.jsonl`` file (``[]`` when it does not exist); a line cut by an
-    interrupted run is skipped."""
+    """The trial records of a ``trials.jsonl`` file, or of a gzip-compressed copy (``*.jsonl.gz``, as
+    ``docs/sim/records/`` keeps them); ``[]`` when it does not exist. A line cut by an interrupted run is
+    skipped."""
     path = Path(path)
     if not path.is_file():
         return []
+    if path.suffix == ".gz":
+        import gzip
+
+        with gzip.open(path, "rt", encoding="utf-8") as f:
+            text = f.read()
+    else:
+        text = path.read_text()
     out = []
-    for line in path.read_text().splitlines():
+    for line in text.splitlines():
         line = line.strip()
         if line:
             try:
