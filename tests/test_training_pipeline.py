@@ -86,7 +86,7 @@ def test_run_timeboxed_kills_the_whole_process_group(tmp_path) -> None:
     time.sleep(0.5)
     ps = subprocess.run(["ps", "-o", "stat=", "-p", str(child)], capture_output=True, text=True)
     alive = ps.stdout.strip()
-    assert alive in ("", "Z", "Z+"), f"child still running: {alive!r}"
+    assert alive == "" or alive.startswith("Z"), f"child still running: {alive!r}"  # gone, or a zombie
 
 
 def test_pipeline_stops_resumes_finishes_and_exports(data, configs, tmp_path) -> None:
@@ -128,6 +128,11 @@ def test_pipeline_stops_resumes_finishes_and_exports(data, configs, tmp_path) ->
 
     third = run_pipeline(_pipeline(data, configs, tmp_path, minutes=2.0), train_fn=no_training)
     assert all(r.status == "finished" and r.minutes == 0.0 for r in third)
+    # another schedule or another set of networks in the same runs folder is refused, by name
+    with pytest.raises(ValueError, match="epochs"):
+        run_pipeline(_pipeline(data, configs, tmp_path, epochs=3), train_fn=no_training)
+    with pytest.raises(ValueError, match="grasp"):
+        run_pipeline(_pipeline(data, configs, tmp_path, grasp=(configs["pcf"],)), train_fn=no_training)
 
 
 def test_data_stage_failure_stops_the_pipeline_through_the_cli(configs, tmp_path, capsys) -> None:

@@ -49,6 +49,9 @@ __all__ = [
 ]
 
 STATE_FILE = "pipeline.json"
+#: PipelineConfig fields that must not change between the calls of one pipeline (the budget, the device,
+#: the export folder and the progress bars may).
+FIXED_FIELDS = ("data", "data_args", "completion", "grasp", "epochs")
 
 
 @dataclass(frozen=True)
@@ -260,6 +263,16 @@ def run_pipeline(cfg: PipelineConfig, train_fn: Callable[..., Any] | None = None
         from pcfgrasp.training.trainer import train as train_fn
     t_start = time.perf_counter()
     runs = Path(cfg.runs)
+    state_path = runs / STATE_FILE
+    state = _read_state(state_path)
+    if "config" in state:  # what is trained must stay the same from call to call
+        old, new = state["config"], cfg.to_dict()
+        diff = sorted(k for k in FIXED_FIELDS if old.get(k) != new.get(k))
+        if diff:
+            raise ValueError(
+                f"runs: {runs} holds a pipeline with other settings ({', '.join(diff)} differ); use the same "
+                "ones or another --runs folder"
+            )
     runs.mkdir(parents=True, exist_ok=True)
 
     def left() -> float:
@@ -292,8 +305,6 @@ def run_pipeline(cfg: PipelineConfig, train_fn: Callable[..., Any] | None = None
         reports.append(_train_stage(spec, cfg, left(), completion_run, train_fn))
     exported = _export_all(cfg)
     # the call's record
-    state_path = runs / STATE_FILE
-    state = _read_state(state_path)
     state["config"] = cfg.to_dict()
     state["calls"].append(
         {
