@@ -149,10 +149,6 @@ def data_ready(data: str | Path) -> bool:
     return (Path(data) / "manifest.json").is_file()
 
 
-def _config_name(spec: str) -> str:
-    return load_train_config(spec).name
-
-
 def run_finished(run_dir: str | Path, epochs: int) -> bool:
     """True when the run in ``run_dir`` has trained ``epochs`` epochs (its ``last`` checkpoint says so)."""
     state = Path(run_dir) / "last" / "state.json"
@@ -198,13 +194,12 @@ def _read_state(path: Path) -> dict[str, Any]:
 
 
 def _train_stage(
-    spec: str,
+    config: TrainConfig,
     cfg: PipelineConfig,
     minutes_left: float,
     completion_run: Path | None,
     train_fn: Callable[..., Any],
 ) -> StageReport:
-    config: TrainConfig = load_train_config(spec)
     run = Path(cfg.runs) / config.name
     epochs = cfg.epochs or config.epochs
     if run_finished(run, epochs):
@@ -232,20 +227,19 @@ def _train_stage(
     return StageReport(config.name, status, minutes, detail)
 
 
-def _export_all(cfg: PipelineConfig) -> list[str]:
+def _export_all(cfg: PipelineConfig, grasp: list[TrainConfig]) -> list[str]:
     from pcfgrasp.models.pretrained import find_checkpoint
     from pcfgrasp.training.export import export_run
 
     if cfg.export_dir is None:
         return []
     done = []
-    for spec in cfg.grasp:
-        run = Path(cfg.runs) / _config_name(spec)
+    for config in grasp:
+        run = Path(cfg.runs) / config.name
         if find_checkpoint(run, "best") is None and find_checkpoint(run, "last") is None:
             continue
-        name = _config_name(spec)
-        export_run(run, name, cfg.export_dir, own_completion=True)
-        done.append(name)
+        export_run(run, config.name, cfg.export_dir, own_completion=True)
+        done.append(config.name)
     return done
 
 
@@ -297,13 +291,14 @@ def run_pipeline(cfg: PipelineConfig, train_fn: Callable[..., Any] | None = None
             log = runs / "data_generate.log"
             reports.append(StageReport("data", "failed", minutes, f"exit status {rc}; see {log}"))
     # 2. completion, 3. grasp networks, each only after the one before it has finished
-    completion_run = runs / _config_name(cfg.completion)
-    for spec in (cfg.completion, *cfg.grasp):
+    completion, *grasp = (load_train_config(spec) for spec in (cfg.completion, *cfg.grasp))
+    completion_run = runs / completion.name
+    for config in (completion, *grasp):
         if reports[-1].status != "finished":
-            reports.append(StageReport(_config_name(spec), "waiting", 0.0, f"after {reports[-1].name}"))
+            reports.append(StageReport(config.name, "waiting", 0.0, f"after {reports[-1].name}"))
             continue
-        reports.append(_train_stage(spec, cfg, left(), completion_run, train_fn))
-    exported = _export_all(cfg)
+        reports.append(_train_stage(config, cfg, left(), completion_run, train_fn))
+    exported = _export_all(cfg, grasp)
     # the call's record
     state["config"] = cfg.to_dict()
     state["calls"].append(
