@@ -28,6 +28,7 @@ from pcfgrasp.training import (
     point_labels,
 )
 from pcfgrasp.training.losses import (
+    _nearest_distance,
     adds_loss,
     approach_loss,
     baseline_loss,
@@ -192,6 +193,31 @@ def test_adds_zero_at_the_labels_and_invariant_to_gripper_symmetry() -> None:
         perm[i, idx] = gt[i, idx.flip(0)]
         perm[i, ~pos[i]] = gt[i, idx[0]]  # negatives predict some positive label grasp
     assert adds_loss(perm, torch.rand(pos.shape), gt, pos) < 1e-6
+
+
+def test_nearest_distance_matches_brute_force() -> None:
+    gen = torch.Generator().manual_seed(3)
+    x = torch.randn(2, 40, 15, generator=gen, dtype=torch.float64).float().requires_grad_(True)
+    y = torch.randn(2, 30, 15, generator=gen)
+    y_sym = torch.randn(2, 30, 15, generator=gen)
+    valid = torch.rand(2, 30, generator=gen) > 0.4
+    y_sym[0, 5] = y[0, 5]  # an exact tie between a label and its symmetric twin: the label wins
+    x.data[0, 0] = y[0, 5] + 1e-3
+    valid[0, 5] = True
+    dist, idx = _nearest_distance(x, y, y_sym, valid)
+    for b in range(2):
+        for i in range(40):
+            best = (math.inf, -1)
+            for j in torch.nonzero(valid[b]).squeeze(1).tolist():
+                for cand in (y[b, j], y_sym[b, j]):
+                    d = float((x[b, i].detach().double() - cand.double()).norm())
+                    if d < best[0] - 1e-9:
+                        best = (d, j)
+            assert int(idx[b, i]) == best[1]
+            assert abs(float(dist[b, i]) - best[0]) < 1e-5
+    assert int(idx[0, 0]) == 5
+    dist.sum().backward()  # differentiable in x (the chosen pair recomputed exactly)
+    assert torch.isfinite(x.grad).all() and x.grad.abs().sum() > 0
 
 
 def test_adds_value_gradient_and_score_weighting() -> None:

@@ -4,6 +4,7 @@ shared table formatting of :mod:`pcfgrasp.bench`."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 import torch
@@ -71,3 +72,32 @@ def test_format_values_and_count() -> None:
     assert [format_count(n) for n in (0, 999, 1000, 582_177, 12_345_678, 2.47e9)] == [
         "0", "999", "1.0 k", "582.2 k", "12.35 M", "2.47 G",
     ]
+
+
+@pytest.mark.slow
+def test_bench_train_prints_samples_per_second(capsys, tmp_path) -> None:
+    out_json = tmp_path / "train.json"
+    src = Path(__file__).resolve().parents[1] / "src"  # this tree as the "other" trainer: same function
+    rc = main(["bench", "train", "--variants", "fp32", "--against", str(src), "--warmup", "0", "--steps", "1",
+               "--rounds", "2", "--batch-size", "2", "--json", str(out_json)])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "samples/s" in text and "fp32" in text and "against" in text
+    rows = json.loads(out_json.read_text())["rows"]
+    assert [r["steps"] for r in rows] == [2, 2]
+    assert all(r["samples_s"] > 0 for r in rows) and rows[0]["ratio"] == 1.0
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--variants", "fp64"], "--variants"),
+        (["--steps", "0"], "--steps"),
+        (["--against", "/nonexistent"], "--against"),
+        (["--config", "completion_compact"], "--config"),
+    ],
+)
+def test_bench_train_bad_arguments(args, message, capsys) -> None:
+    assert main(["bench", "train", *args]) != 0
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err

@@ -19,7 +19,13 @@ from pcfgrasp.models import (
     pointnet2,
     prepare_for_inference,
 )
-from pcfgrasp.models.pointnet2 import PointConv, SetAbstractionMSG, set_pregroup
+from pcfgrasp.models.pointnet2 import (
+    PointConv,
+    SetAbstractionMSG,
+    compile_available,
+    set_compiled,
+    set_pregroup,
+)
 
 VARIANTS = ("pcf", "pointnet", "on_completion")
 
@@ -192,6 +198,64 @@ def test_pregroup_equals_plain_in_training_with_gradients() -> None:
     for g, gr in zip([p.grad for p in sa.parameters()], grads_ref, strict=True):
         torch.testing.assert_close(g, gr, atol=1e-4, rtol=1e-4)
     torch.testing.assert_close(feats.grad, gf_ref, atol=1e-5, rtol=1e-5)
+
+
+def _train_once(sa: SetAbstractionMSG, xyz: torch.Tensor, feats: torch.Tensor):
+    feats = feats.clone().requires_grad_(True)
+    _, out = sa(xyz, feats)
+    (out * torch.linspace(-1, 1, out.shape[-1])).sum().backward()
+    grads = {n: p.grad.clone() for n, p in sa.named_parameters()}
+    buffers = {n: b.clone() for n, b in sa.named_buffers()}
+    return out.detach(), grads, feats.grad, buffers
+
+
+@pytest.mark.skipif(not compile_available(), reason="no C++ compiler for torch.compile")
+@pytest.mark.parametrize("pregroup", [True, False])
+def test_compiled_grouped_mlps_equal_eager_in_training(pregroup: bool) -> None:
+    torch.manual_seed(0)
+    eager = SetAbstractionMSG(8, (0.04, 0.08), (16, 32), ((16, 32), (16, 24)), npoint=128, pregroup=pregroup)
+    compiled = copy.deepcopy(eager)
+    assert set_compiled(compiled, True) == 2
+    eager.train()
+    compiled.train()
+    xyz, feats = _view(2, n=512), torch.randn(2, 512, 8)
+    ref = _train_once(eager, xyz, feats)
+    got = _train_once(compiled, xyz, feats)
+    assert all(m._compiled_block is not None for m in compiled.scales)  # the compiled path really ran
+    torch.testing.assert_close(got[0], ref[0], atol=1e-5, rtol=1e-5)
+    for name, g in got[1].items():  # sums over thousands of rows in another order: relative to the scale
+        r = ref[1][name]
+        torch.testing.assert_close(g, r, atol=2e-5 * float(r.abs().max()), rtol=1e-4, msg=name)
+    torch.testing.assert_close(got[2], ref[2], atol=2e-5 * float(ref[2].abs().max()), rtol=1e-4)
+    for name, b in got[3].items():  # BatchNorm running statistics updated alike
+        torch.testing.assert_close(b, ref[3][name], atol=1e-5, rtol=1e-5, msg=name)
+    # without autograd (validation, inference) the eager path runs: same function in eval mode
+    eager.eval()
+    compiled.eval()
+    with torch.no_grad():
+        torch.testing.assert_close(compiled(xyz, feats)[1], eager(xyz, feats)[1], atol=1e-5, rtol=1e-5)
+
+
+def test_compile_failure_falls_back_to_eager(monkeypatch) -> None:
+    def broken(fn, **kwargs):
+        def call(*args):
+            raise RuntimeError("no compiler here")
+        return call
+
+    monkeypatch.setattr(pointnet2.torch, "compile", broken)
+    monkeypatch.setattr(pointnet2, "_COMPILE_FAILED", False)
+    torch.manual_seed(1)
+    eager = SetAbstractionMSG(8, (0.04,), (16,), ((16, 32),), npoint=64).train()
+    compiled = copy.deepcopy(eager)
+    set_compiled(compiled, True)
+    xyz, feats = _view(1, n=256), torch.randn(1, 256, 8)
+    ref = _train_once(eager, xyz, feats)
+    with pytest.warns(RuntimeWarning, match="no compiler here"):
+        got = _train_once(compiled, xyz, feats)
+    assert pointnet2._COMPILE_FAILED
+    torch.testing.assert_close(got[0], ref[0])
+    for name, g in got[1].items():
+        torch.testing.assert_close(g, ref[1][name], msg=name)
 
 
 def _assert_same_outputs(a, b, atol: float = 1e-5) -> None:

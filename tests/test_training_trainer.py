@@ -3,7 +3,6 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
-import math
 
 import pytest
 import torch
@@ -12,8 +11,10 @@ from safetensors.torch import load_file
 from _helpers import tiny_completion, tiny_config, tiny_data
 from pcfgrasp.cli import main
 from pcfgrasp.models import bf16_supported, load_model
+from pcfgrasp.models.pointnet2 import GroupedMLP, compile_available
+from pcfgrasp.training import trainer as trainer_module
 from pcfgrasp.training.config import ScheduleConfig
-from pcfgrasp.training.trainer import train
+from pcfgrasp.training.trainer import Trainer, train
 
 
 @pytest.fixture(scope="module")
@@ -101,14 +102,40 @@ def test_variants_bf16_and_completion_config_adoption(data, completion_run, tmp_
         tiny_config("grasp", data, tmp_path / "pn", variant="pointnet", max_steps=2, val_max_batches=1)
     )
     assert res.step == 2 and res.history and "precision" in res.history[-1]
-    acc = res.history[-1]["width_accuracy"]
-    assert math.isnan(acc) or 0.0 <= acc <= 1.0  # NaN only where the val batch had no positive point
-    assert res.history[-1]["width_mae_mm"] >= 0 or math.isnan(res.history[-1]["width_mae_mm"])
+    # the width metrics survive the (all-)reduction of the validation sums (they were once dropped there)
+    assert 0.0 <= res.history[-1]["width_accuracy"] <= 1.0
+    assert res.history[-1]["width_mae_mm"] > 0
     with pytest.raises(ValueError, match="completion_checkpoint"):
         train(tiny_config("grasp", data, tmp_path / "x", max_steps=1))
     if bf16_supported("cpu"):
         res = train(tiny_config("grasp", data, tmp_path / "bf", bf16=True, **quick))
         assert all(v == v for v in res.history[-1].values())  # finite (not NaN) validation results
+
+
+@pytest.mark.skipif(not compile_available(), reason="no C++ compiler for torch.compile")
+def test_compiled_training_follows_the_eager_run(data, completion_run, tmp_path) -> None:
+    quick = dict(max_steps=3, val_max_batches=1, completion_checkpoint=str(completion_run))
+    eager = train(tiny_config("grasp", data, tmp_path / "eager", **quick))
+    fast = train(tiny_config("grasp", data, tmp_path / "fast", compile=True, **quick))
+    assert fast.step == eager.step == 3
+    rows = (_rows(tmp_path / "eager" / "train.csv"), _rows(tmp_path / "fast" / "train.csv"))
+    for a, b in zip(*rows, strict=True):
+        assert float(b["loss_total"]) == pytest.approx(float(a["loss_total"]), rel=1e-3)
+    wa = load_file(str(tmp_path / "eager" / "last" / "model.safetensors"))
+    wb = load_file(str(tmp_path / "fast" / "last" / "model.safetensors"))
+    for k, v in wa.items():
+        torch.testing.assert_close(wb[k], v, atol=1e-4, rtol=1e-3, msg=k)
+
+
+def test_compile_without_a_compiler_trains_eagerly(
+    data, completion_run, tmp_path, monkeypatch, capsys
+) -> None:
+    monkeypatch.setattr(trainer_module, "compile_available", lambda device: False)
+    cfg = tiny_config("grasp", data, tmp_path / "nc", compile=True, max_steps=1,
+                      completion_checkpoint=str(completion_run))
+    t = Trainer(cfg)
+    assert not t.compiled and "training eagerly" in capsys.readouterr().err
+    assert not any(m.compiled for m in t.net.modules() if isinstance(m, GroupedMLP))
 
 
 def test_refuses_validation_on_training_data(data, tmp_path) -> None:

@@ -5,6 +5,8 @@ Sub-commands, each in its own module with ``add_arguments(parser)`` and ``run(ar
 - ``pcfgrasp bench ops``: the point-cloud operators (:mod:`pcfgrasp.bench.ops`).
 - ``pcfgrasp bench models``: the networks per stage (:mod:`pcfgrasp.bench.models`).
 - ``pcfgrasp bench pipeline``: the whole planner per stage (:mod:`pcfgrasp.bench.pipeline`).
+- ``pcfgrasp bench train``: training-step throughput of trainer set-ups side by side
+  (:mod:`pcfgrasp.bench.train`).
 - ``pcfgrasp bench serve``: the grasp service's reliability under load and faults
   (:mod:`pcfgrasp.bench.serve`; needs the ``serve`` extra).
 
@@ -28,6 +30,10 @@ _BENCHES: dict[str, tuple[str, str]] = {
     "pipeline": (
         "pcfgrasp.bench.pipeline",
         "end-to-end planner latency per stage vs a Contact-GraspNet-style run",
+    ),
+    "train": (
+        "pcfgrasp.bench.train",
+        "training-step samples/s of trainer set-ups side by side (fp32, bf16, compiled)",
     ),
     "serve": (
         "pcfgrasp.bench.serve",

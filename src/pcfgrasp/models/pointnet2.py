@@ -33,8 +33,12 @@ Why these layouts and code paths: ``docs/measurements.md``, section "PointNet++ 
 
 from __future__ import annotations
 
+import importlib.util
 import math
-from collections.abc import Sequence
+import os
+import shutil
+import warnings
+from collections.abc import Callable, Sequence
 
 import torch
 import torch.nn.functional as F
@@ -58,12 +62,14 @@ __all__ = [
     "SetAbstractionAll",
     "SetAbstractionMSG",
     "SharedMLP",
+    "compile_available",
     "fold_batchnorm",
     "fused_linear",
     "fused_linear_available",
     "geometry_precision",
     "group_features",
     "max_pool",
+    "set_compiled",
     "set_pregroup",
 ]
 
@@ -373,6 +379,8 @@ class GroupedMLP(nn.Module):
         self.mlp = SharedMLP(parts, widths)
         self.pregroup = pregroup
         self.out_channels = self.mlp.out_channels
+        self.compiled = False  # set_compiled: the training path runs as one torch.compile graph
+        self._compiled_block: Callable[..., torch.Tensor] | None = None
 
     def can_chunk(self) -> bool:
         """Whether rows are independent here (no autograd, BatchNorm on running statistics or folded)."""
@@ -403,6 +411,8 @@ class GroupedMLP(nn.Module):
             # intermediates stay cache-sized and are reused instead of freshly mapped every layer.
             step = max(1, CHUNK_ELEMENTS // max(1, b * k * width))
         if step >= m:
+            if self.compiled and torch.is_grad_enabled():
+                return self._compiled(xyz, features, centers, idx, u, v)
             return self._block(xyz, features, centers, idx, u, v)
         out = None
         for start in range(0, m, step):
@@ -413,6 +423,33 @@ class GroupedMLP(nn.Module):
                 out = part.new_empty(b, m, part.shape[-1])
             out[:, start:stop] = part
         return out
+
+    def _compiled(self, *args: torch.Tensor | None) -> torch.Tensor:
+        """:meth:`_block` as one ``torch.compile`` graph (eager if the compiler fails on the first call)."""
+        global _COMPILE_FAILED
+        if _COMPILE_FAILED:
+            return self._block(*args)
+        first = self._compiled_block is None
+        if first:
+            _raise_recompile_limit()
+            self._compiled_block = torch.compile(self._block, dynamic=False)
+        assert self._compiled_block is not None
+        if not first:
+            return self._compiled_block(*args)
+        try:
+            return self._compiled_block(*args)
+        except Exception as exc:  # no C++ compiler, an unsupported build: the same function runs eagerly
+            if isinstance(exc, (ValueError, IndexError, TypeError)):
+                raise
+            _COMPILE_FAILED = True
+            warnings.warn(
+                f"torch.compile failed ({type(exc).__name__}: {str(exc).splitlines()[0][:200]}); "
+                f"the grouped MLPs run eagerly",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+            self._compiled_block = None
+            return self._block(*args)
 
     def _block(
         self,
@@ -435,6 +472,59 @@ class GroupedMLP(nn.Module):
                 h = first.accumulate(h, 1, group_features(features, idx))
         h = self.mlp.rest(first.post(h))
         return max_pool(h, dim=2, nonnegative=self.mlp.layers[-1].relu)
+
+
+_COMPILE_FAILED = False
+
+#: The compiled blocks share one code object (``GroupedMLP._block``): each instance and shape is one
+#: more entry of its cache, so the default limit of 8 would send the later layers back to eager.
+_RECOMPILE_LIMIT = 64
+
+
+def _raise_recompile_limit() -> None:
+    config = torch._dynamo.config
+    for name in ("recompile_limit", "cache_size_limit"):  # the name changed across torch releases
+        if hasattr(config, name) and getattr(config, name) < _RECOMPILE_LIMIT:
+            setattr(config, name, _RECOMPILE_LIMIT)
+
+
+def compile_available(device: torch.device | str = "cpu") -> bool:
+    """Whether :func:`set_compiled` can be expected to work on ``device``.
+
+    CPU: torch's inductor backend needs a C++ compiler (``$CXX``, ``c++``, ``g++`` or ``clang++`` on the
+    ``PATH``); CUDA: it needs Triton. Even then a failing compilation falls back to eager (with a warning).
+    """
+    device = torch.device(device)
+    if device.type == "cpu":
+        cxx = os.environ.get("CXX")
+        return any(shutil.which(c) for c in ([cxx] if cxx else []) + ["c++", "g++", "clang++"])
+    if device.type == "cuda":
+        return importlib.util.find_spec("triton") is not None
+    return False
+
+
+def set_compiled(module: nn.Module, enabled: bool) -> int:
+    """Run every :class:`GroupedMLP` in ``module`` as a ``torch.compile`` graph when it trains, in place.
+
+    With autograd on, a grouped MLP's gather, linear layers, BatchNorms, ReLUs and max-pool become one
+    compiled graph whose element-wise work is fused: the eager version writes and reads back every
+    ``(B, M, K, W)`` intermediate several times (BatchNorm, ReLU, their backward passes and the
+    max-pool's scatter), which takes most of a training step on the CPU. Same function (equal within
+    float rounding; tests compare values and gradients). The first step compiles each layer (tens of
+    seconds); without autograd (validation, inference) the eager path runs. On a device without a
+    compiler (:func:`compile_available`) or if compilation fails, the eager path runs instead, with a
+    warning.
+
+    Returns:
+        The number of grouped MLPs switched.
+    """
+    count = 0
+    for m in module.modules():
+        if isinstance(m, GroupedMLP):
+            m.compiled = bool(enabled)
+            m._compiled_block = None
+            count += 1
+    return count
 
 
 def _check_points(x: torch.Tensor, name: str) -> None:

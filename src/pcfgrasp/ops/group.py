@@ -28,10 +28,14 @@ def group(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
         differentiable with respect to ``x`` (gradients of repeated indices are summed).
 
     Raises:
-        ValueError: on a bad shape, dtype, device or out-of-range index, naming the argument.
+        ValueError: on a bad shape, dtype, device or out-of-range index, naming the argument. The
+            checks are skipped while ``torch.compile`` traces the call (they read values back from the
+            tensor, which would split the compiled graph); the networks that compile it pass their own
+            ball-query indices.
     """
-    check_float_tensor(x, "x", any_float=True)
-    check_index(idx, "idx", x, "x")
+    if not torch.compiler.is_compiling():  # inside torch.compile the indices come from our own ops
+        check_float_tensor(x, "x", any_float=True)
+        check_index(idx, "idx", x, "x")
     batch, n, c = x.shape
     offsets = torch.arange(batch, device=x.device, dtype=torch.long).mul_(n)
     flat = idx.reshape(batch, -1).to(torch.long) + offsets.unsqueeze(1)

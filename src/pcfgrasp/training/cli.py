@@ -4,7 +4,8 @@ Usage::
 
     pcfgrasp train completion CONFIG [--data DIR] [--out DIR] [--resume] [--device auto|cpu|cuda[:N]]
                                      [--epochs N] [--max-steps N] [--batch-size N] [--workers N]
-                                     [--lr X] [--seed N] [--bf16 | --no-bf16] [--no-progress]
+                                     [--lr X] [--seed N] [--bf16 | --no-bf16]
+                                     [--compile | --no-compile] [--no-progress]
     pcfgrasp train grasp CONFIG [same options] [--completion-checkpoint RUN_OR_CHECKPOINT]
     pcfgrasp train configs            # list the packaged configs
     pcfgrasp train show CONFIG        # print a config as YAML (after the overrides)
@@ -70,6 +71,10 @@ def _add_common(p: argparse.ArgumentParser, stage: str) -> None:
     bf = p.add_mutually_exclusive_group()
     bf.add_argument("--bf16", dest="bf16", action="store_true", default=None, help="bf16 autocast")
     bf.add_argument("--no-bf16", dest="bf16", action="store_false", help="fp32 only")
+    co = p.add_mutually_exclusive_group()
+    co.add_argument("--compile", dest="compile", action="store_true", default=None,
+                    help="torch.compile the grouped MLPs for training (faster steps; the first compiles)")
+    co.add_argument("--no-compile", dest="compile", action="store_false", help="eager training steps")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     if stage == "grasp":
         p.add_argument(
@@ -221,6 +226,7 @@ def _overrides(args: argparse.Namespace) -> dict[str, Any]:
         "val_every_steps": "val_every_steps",
         "best_metric": "best_metric",
         "bf16": "bf16",
+        "compile": "compile",
         "completion_checkpoint": "completion_checkpoint",
         "init_from": "init_from",
     }

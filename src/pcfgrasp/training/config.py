@@ -289,6 +289,12 @@ class TrainConfig:
         schedule: the learning-rate schedule.
         clip_grad_norm: clip the global gradient L2 norm to this value (None: no clipping).
         bf16: CPU / CUDA bf16 autocast of the forward pass (needs native bf16; losses stay fp32).
+        compile: run every grouped MLP (gather, linear layers, BatchNorm, ReLU, max-pool) as a
+            ``torch.compile`` graph while training (:func:`pcfgrasp.models.pointnet2.set_compiled`): the
+            same function with its element-wise work fused, about 1.8x the samples/s of the eager step
+            on the CPU (``docs/measurements.md``, "Training step"); the first step compiles (a minute or
+            two). Without a compiler (no C++ compiler on the CPU, no Triton on CUDA) the run trains
+            eagerly and says so. Validation always runs eagerly.
         seed: seeds the network initialisation, the data order, the augmentation and dropout.
         workers: data-loader worker processes per training process (0: load in the main process).
         shard_group: the training order shuffles shards, then views within groups of this many
@@ -339,6 +345,7 @@ class TrainConfig:
     schedule: ScheduleConfig = field(default_factory=ScheduleConfig)
     clip_grad_norm: float | None = 5.0
     bf16: bool = False
+    compile: bool = False
     seed: int = 0
     workers: int = 2
     shard_group: int = 4
@@ -417,6 +424,7 @@ class TrainConfig:
         if self.clip_grad_norm is not None:
             _set(self, "clip_grad_norm", _float(self.clip_grad_norm, "clip_grad_norm", lo=0.0, lo_open=True))
         _bool(self.bf16, "bf16")
+        _bool(self.compile, "compile")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed: expected a non-negative integer, got {self.seed!r}")
         check_int(self.workers, "workers", 0)

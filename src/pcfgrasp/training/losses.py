@@ -224,17 +224,16 @@ def _nearest_distance(x: torch.Tensor, y: torch.Tensor, y_sym: torch.Tensor, y_v
     ``y`` (B, N).
     """
     with torch.no_grad():
-        big = torch.finfo(torch.float32).max
-        xd, yd, ysd = x.detach().float(), y.detach().float(), y_sym.detach().float()
-        d = torch.cdist(xd, yd).square()
-        ds = torch.cdist(xd, ysd).square()
-        mask = ~y_valid[:, None, :]
-        d = d.masked_fill(mask, big)
-        ds = ds.masked_fill(mask, big)
-        dmin, imin = d.min(dim=2)
-        dsmin, ismin = ds.min(dim=2)
-        use_sym = dsmin < dmin
-        idx = torch.where(use_sym, ismin, imin)
+        # One product for both label sets: argmin_j ||x - y_j||^2 = argmin_j (||y_j||^2 - 2 x.y_j) (||x||^2
+        # is the same for every j); invalid rows of y get an infinite norm. Ties go to the lower index,
+        # so to y before y_sym, as a strict comparison of the two minima would.
+        p = y.shape[1]
+        yy = torch.cat([y, y_sym], dim=1).detach().float()  # (B, 2P, D)
+        norms = yy.square().sum(-1).masked_fill(~y_valid.repeat(1, 2), math.inf)  # (B, 2P)
+        score = torch.baddbmm(norms.unsqueeze(1), x.detach().float(), yy.transpose(1, 2), alpha=-2.0)
+        best = score.argmin(dim=2)  # (B, N) into [y, y_sym]
+        use_sym = best >= p
+        idx = torch.where(use_sym, best - p, best)
     gather = idx.unsqueeze(-1).expand(-1, -1, y.shape[-1])
     target = torch.where(use_sym.unsqueeze(-1), torch.gather(y_sym, 1, gather), torch.gather(y, 1, gather))
     sq = (x - target).square().sum(-1)

@@ -59,6 +59,7 @@ from pcfgrasp.models.build import build_model, checkpoint_paths, load_model, rea
 from pcfgrasp.models.completion import CompletionNet
 from pcfgrasp.models.config import CompletionConfig, GraspNetConfig
 from pcfgrasp.models.fast import autocast_context, bf16_supported
+from pcfgrasp.models.pointnet2 import compile_available, set_compiled
 from pcfgrasp.models.pretrained import find_checkpoint, resolve_model_checkpoint
 from pcfgrasp.training import distributed as dist_utils
 from pcfgrasp.training.checkpoint import atomic_write_text, load_checkpoint, save_checkpoint
@@ -396,6 +397,13 @@ class Trainer:
         torch.manual_seed(self.config.seed)
         net = self._build_network(self.resume_from is not None)
         self.net = net
+        self.compiled = False
+        if self.config.compile:
+            if compile_available(self.ctx.device):
+                self.compiled = set_compiled(net, True) > 0
+            else:
+                self._note(f"compile: no compiler for {self.ctx.device} (a C++ compiler on the CPU, "
+                           f"Triton on CUDA); training eagerly")
         loss = self.config.loss
         find_unused = self.config.stage == "grasp" and any(
             w == 0 for w in (loss.score_weight, loss.width_weight, loss.baseline_weight, loss.approach_weight)
@@ -615,6 +623,7 @@ class Trainer:
                 for k in ("score", "width", "adds", "adds_gt2pred", "baseline", "approach", "total")
             ]
             + ["precision_hits", "precision_count", "coverage_hits", "coverage_count"]
+            + ["width_hits", "width_count", "width_abs_error"]
         )
         sums = dist_utils.all_reduce_sums({k: sums.get(k, 0.0) for k in keys}, self.ctx)
         net.train()

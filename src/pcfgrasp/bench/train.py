@@ -1,0 +1,228 @@
+"""``pcfgrasp bench train``: training-step throughput (samples/s) of several trainer set-ups side by side.
+
+Every set-up (a *variant*: fp32 or bf16 autocast, eager or compiled grouped MLPs,
+:attr:`pcfgrasp.training.TrainConfig.compile`) is a real :class:`~pcfgrasp.training.trainer.Trainer`
+of one packaged config (default ``v2_compact_pcf``) on the same batches of the same data: a synthetic
+data set of boxes (:func:`~pcfgrasp.training.dataset.make_synthetic_dataset`, made in a temporary
+folder) or ``--data DIR``. Each variant first runs ``--warmup`` steps (the compiled one compiles
+there); then the variants take turns, ``--steps`` optimiser steps each per round for ``--rounds``
+rounds, so that a machine whose load changes slows them alike. Data loading is in the main process
+(``workers 0``) and timed with the step, as in training.
+
+``--against SRC`` adds the trainer of another pcfgrasp source tree (the ``src`` folder of an older
+checkout, e.g. ``git worktree add /tmp/base <commit>``) as one more variant: it runs in a child process
+with ``PYTHONPATH=SRC`` and that tree's own config of the same name (its defaults: fp32, eager), and
+takes its turns in the same rounds (it waits while the others run).
+
+Printed: per variant the warm-up seconds, the samples/s over all rounds and the ratio to the first
+variant. Nothing is asserted. Timings depend on ``--threads`` (default 1: per core).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import textwrap
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from pcfgrasp._runtime import tune_allocator
+from pcfgrasp.bench import Column, format_table
+from pcfgrasp.models import bf16_supported
+from pcfgrasp.models.pointnet2 import compile_available
+from pcfgrasp.training.config import load_train_config
+from pcfgrasp.training.dataset import make_synthetic_dataset
+from pcfgrasp.training.trainer import Trainer
+
+VARIANT_NAMES: tuple[str, ...] = ("fp32", "bf16", "compile", "bf16+compile")
+
+_COMPLETION = Path(__file__).resolve().parents[1] / "weights" / "default_completion.safetensors"
+
+# The child process of --against: only APIs that every pcfgrasp release with a Trainer has.
+_CHILD = textwrap.dedent(
+    """
+    import json, sys, time, torch
+    from pcfgrasp.training.config import load_train_config
+    from pcfgrasp.training.trainer import Trainer
+    a = json.loads(sys.argv[1])
+    torch.set_num_threads(a["threads"])
+    cfg = load_train_config(a["config"]).replace(**a["overrides"])
+    t = Trainer(cfg, device="cpu")
+    batches = list(t._loader(t.train_samples, t._train_sampler(0, 0)))[: a["batches"]]
+    t0 = time.perf_counter()
+    for b in batches[: a["warmup"]]:
+        t.train_step(b)
+    print(json.dumps({"warmup_s": time.perf_counter() - t0}), flush=True)
+    i = a["warmup"]
+    for line in sys.stdin:
+        t0 = time.perf_counter()
+        for _ in range(a["steps"]):
+            t.train_step(batches[i % len(batches)])
+            i += 1
+        print(json.dumps({"round_s": time.perf_counter() - t0}), flush=True)
+    """
+)
+
+
+@dataclass
+class _Result:
+    name: str
+    warmup_s: float = 0.0
+    seconds: float = 0.0
+    steps: int = 0
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``pcfgrasp bench train``."""
+    parser.add_argument("--config", default="v2_compact_pcf", help="packaged config or YAML (v2_compact_pcf)")
+    parser.add_argument("--variants", default=",".join(VARIANT_NAMES),
+                        help=f"comma-separated, first = reference of the ratios ({', '.join(VARIANT_NAMES)})")
+    parser.add_argument("--against", metavar="SRC", default=None,
+                        help="also time the trainer of another pcfgrasp source tree (its src/ folder)")
+    parser.add_argument("--data", metavar="DIR", default=None,
+                        help="data directory with train/ and val/ shards (default: synthetic boxes)")
+    parser.add_argument("--batch-size", type=int, default=None, help="views per step (the config's: 8)")
+    parser.add_argument("--warmup", type=int, default=2, help="untimed steps per variant first (2)")
+    parser.add_argument("--steps", type=int, default=3, help="timed steps per variant and round (3)")
+    parser.add_argument("--rounds", type=int, default=3, help="rounds (3)")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (1: per core)")
+    parser.add_argument("--json", metavar="PATH", default=None, help="also write the results as JSON")
+
+
+def _check(args: argparse.Namespace) -> list[str]:
+    for name in ("warmup", "steps", "rounds", "threads"):
+        value = getattr(args, name)
+        if value < (0 if name == "warmup" else 1):
+            raise ValueError(f"--{name}: expected a {'non-negative' if name == 'warmup' else 'positive'} "
+                             f"integer, got {value}")
+    if args.batch_size is not None and args.batch_size < 1:
+        raise ValueError(f"--batch-size: expected a positive integer, got {args.batch_size}")
+    variants = [v.strip() for v in args.variants.split(",") if v.strip()]
+    bad = [v for v in variants if v not in VARIANT_NAMES]
+    if bad or not variants:
+        raise ValueError(f"--variants: expected names from {', '.join(VARIANT_NAMES)}, got {args.variants!r}")
+    if any("bf16" in v for v in variants) and not bf16_supported("cpu"):
+        raise ValueError("--variants: this CPU has no native bf16; leave out the bf16 variants")
+    if args.against is not None and not (Path(args.against) / "pcfgrasp").is_dir():
+        raise ValueError(f"--against: expected a source folder holding pcfgrasp/, got {args.against!r}")
+    return variants
+
+
+def _overrides(args: argparse.Namespace, data: Path, out: Path) -> dict[str, Any]:
+    changes: dict[str, Any] = {
+        "data": str(data),
+        "out": str(out),
+        "workers": 0,
+        "progress": False,
+        "tensorboard": False,
+        "completion_checkpoint": str(_COMPLETION),
+    }
+    if args.batch_size is not None:
+        changes["batch_size"] = args.batch_size
+    return changes
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the benchmark and print its table; returns 0."""
+    variants = _check(args)
+    tune_allocator()
+    torch.set_num_threads(args.threads)
+    base = load_train_config(args.config)
+    if base.stage != "grasp":
+        raise ValueError(f"--config: {args.config} is a {base.stage} config; expected a grasp config")
+    with tempfile.TemporaryDirectory(prefix="pcfgrasp-bench-train-") as tmp:
+        tmp_path = Path(tmp)
+        if args.data is None:
+            data = make_synthetic_dataset(tmp_path / "data", {"train": 6, "val": 1}, views_per_object=8,
+                                          grasps_per_object=256)
+        else:
+            data = Path(args.data)
+        n_batches = args.warmup + args.steps * args.rounds
+        trainers: dict[str, Trainer] = {}
+        results: dict[str, _Result] = {}
+        batches: list[Any] = []
+        for name in variants:
+            compiled = "compile" in name
+            if compiled and not compile_available("cpu"):
+                print(f"bench train: {name}: no C++ compiler; skipped", file=sys.stderr)
+                continue
+            over = _overrides(args, data, tmp_path / name.replace("+", "_"))
+            cfg = base.replace(bf16="bf16" in name, compile=compiled, **over)
+            t = Trainer(cfg, device="cpu")
+            if not batches:
+                batches = list(t._loader(t.train_samples, t._train_sampler(0, 0)))[:n_batches]
+            t0 = time.perf_counter()
+            for b in batches[: args.warmup]:
+                t.train_step(b)
+            trainers[name] = t
+            results[name] = _Result(name, warmup_s=time.perf_counter() - t0)
+        child = None
+        if args.against is not None:
+            child_name = f"against {args.against}"
+            payload = {
+                "config": args.config,
+                "threads": args.threads,
+                "overrides": _overrides(args, data, tmp_path / "against"),
+                "batches": n_batches,
+                "warmup": args.warmup,
+                "steps": args.steps,
+            }
+            env = dict(os.environ, PYTHONPATH=str(Path(args.against).resolve()))
+            child = subprocess.Popen(
+                [sys.executable, "-c", _CHILD, json.dumps(payload)],
+                stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env,
+            )
+            line = child.stdout.readline() if child.stdout else ""
+            if not line:
+                raise RuntimeError(f"--against: the trainer of {args.against} did not start")
+            results[child_name] = _Result(child_name, warmup_s=json.loads(line)["warmup_s"])
+        i0 = args.warmup
+        for r in range(args.rounds):
+            for name, t in trainers.items():
+                t0 = time.perf_counter()
+                for s in range(args.steps):
+                    t.train_step(batches[(i0 + r * args.steps + s) % len(batches)])
+                results[name].seconds += time.perf_counter() - t0
+                results[name].steps += args.steps
+            if child is not None and child.stdin and child.stdout:
+                child.stdin.write("round\n")
+                child.stdin.flush()
+                res = results[f"against {args.against}"]
+                res.seconds += json.loads(child.stdout.readline())["round_s"]
+                res.steps += args.steps
+        if child is not None:
+            if child.stdin:
+                child.stdin.close()
+            child.wait(timeout=60)
+    batch = base.batch_size if args.batch_size is None else args.batch_size
+    rows = []
+    ref = None
+    for res in results.values():
+        sps = res.steps * batch / res.seconds if res.seconds > 0 else float("nan")
+        ref = sps if ref is None else ref
+        rows.append({"variant": res.name, "warmup_s": res.warmup_s, "samples_s": sps, "ratio": sps / ref,
+                     "steps": res.steps})
+    print(f"training steps of {args.config}, batch {batch}, {args.threads} thread(s), "
+          f"{args.rounds} rounds of {args.steps} steps per variant, data "
+          f"{'synthetic boxes' if args.data is None else args.data}")
+    print(format_table(
+        [
+            Column("variant", 28),
+            Column("warmup_s", 9, ">", ".1f", title="warm-up s"),
+            Column("samples_s", 10, ">", ".2f", title="samples/s"),
+            Column("ratio", 6, ">", ".2f", title="x"),
+        ],
+        rows,
+    ))
+    if args.json:
+        Path(args.json).write_text(json.dumps({"config": args.config, "threads": args.threads, "batch": batch,
+                                               "rows": rows}, indent=2))
+    return 0
