@@ -4,15 +4,17 @@ Every set-up (a *variant*: fp32 or bf16 autocast, eager or compiled grouped MLPs
 :attr:`pcfgrasp.training.TrainConfig.compile`) is a real :class:`~pcfgrasp.training.trainer.Trainer`
 of one packaged config (default ``v2_compact_pcf``) on the same batches of the same data: a synthetic
 data set of boxes (:func:`~pcfgrasp.training.dataset.make_synthetic_dataset`, made in a temporary
-folder) or ``--data DIR``. Each variant first runs ``--warmup`` steps (the compiled one compiles
-there); then the variants take turns, ``--steps`` optimiser steps each per round for ``--rounds``
-rounds, so that a machine whose load changes slows them alike. Data loading is in the main process
-(``workers 0``) and timed with the step, as in training.
+folder) or ``--data DIR``. Each variant runs in a process of its own (so that no variant inherits
+another's memory or compiler state), started one after the other; each first runs ``--warmup`` steps
+(the compiled ones compile there). Then the variants take turns, ``--steps`` optimiser steps each per
+round for ``--rounds`` rounds, one process computing at a time, so that a machine whose load changes
+slows them alike. Data loading is in the trainer's process (``workers 0``) and timed with the step, as
+in training.
 
 ``--against SRC`` adds the trainer of another pcfgrasp source tree (the ``src`` folder of an older
-checkout, e.g. ``git worktree add /tmp/base <commit>``) as one more variant: it runs in a child process
-with ``PYTHONPATH=SRC`` and that tree's own config of the same name (its defaults: fp32, eager), and
-takes its turns in the same rounds (it waits while the others run).
+checkout, e.g. ``git worktree add /tmp/base <commit>``) as one more variant: its process runs with
+``PYTHONPATH=SRC`` and that tree's own config of the same name, in fp32 (settings it does not know are
+left out).
 
 Printed: per variant the warm-up seconds, the samples/s over all rounds and the ratio to the first
 variant. Nothing is asserted. Timings depend on ``--threads`` (default 1: per core).
@@ -27,12 +29,9 @@ import subprocess
 import sys
 import tempfile
 import textwrap
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
-
-import torch
 
 from pcfgrasp._runtime import tune_allocator
 from pcfgrasp.bench import Column, format_table
@@ -40,7 +39,6 @@ from pcfgrasp.models import bf16_supported
 from pcfgrasp.models.pointnet2 import compile_available
 from pcfgrasp.training.config import load_train_config
 from pcfgrasp.training.dataset import make_synthetic_dataset
-from pcfgrasp.training.trainer import Trainer
 
 VARIANT_NAMES: tuple[str, ...] = ("fp32", "bf16", "compile", "bf16+compile")
 
@@ -49,12 +47,14 @@ _COMPLETION = Path(__file__).resolve().parents[1] / "weights" / "default_complet
 # The child process of --against: only APIs that every pcfgrasp release with a Trainer has.
 _CHILD = textwrap.dedent(
     """
-    import json, sys, time, torch
+    import dataclasses, json, sys, time, torch
     from pcfgrasp.training.config import load_train_config
     from pcfgrasp.training.trainer import Trainer
     a = json.loads(sys.argv[1])
     torch.set_num_threads(a["threads"])
-    cfg = load_train_config(a["config"]).replace(**a["overrides"])
+    cfg = load_train_config(a["config"])
+    known = {f.name for f in dataclasses.fields(cfg)}  # an older tree may lack newer fields
+    cfg = cfg.replace(**{k: v for k, v in a["overrides"].items() if k in known})
     t = Trainer(cfg, device="cpu")
     batches = list(t._loader(t.train_samples, t._train_sampler(0, 0)))[: a["batches"]]
     t0 = time.perf_counter()
@@ -130,14 +130,52 @@ def _overrides(args: argparse.Namespace, data: Path, out: Path) -> dict[str, Any
     return changes
 
 
+def _start(src: Path, payload: dict[str, Any]) -> tuple[subprocess.Popen, float]:
+    """Start one trainer process on the source tree ``src``; returns it and its warm-up seconds."""
+    env = dict(os.environ, PYTHONPATH=str(src.resolve()))
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _CHILD, json.dumps(payload)],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env,
+    )
+    assert proc.stdout is not None
+    line = proc.stdout.readline()
+    if not line:
+        proc.wait(timeout=60)
+        raise RuntimeError(f"the trainer of {src} did not start (exit code {proc.returncode})")
+    return proc, float(json.loads(line)["warmup_s"])
+
+
+def _round(proc: subprocess.Popen) -> float:
+    assert proc.stdin is not None and proc.stdout is not None
+    proc.stdin.write("round\n")
+    proc.stdin.flush()
+    line = proc.stdout.readline()
+    if not line:
+        raise RuntimeError(f"a trainer process stopped (exit code {proc.wait(timeout=60)})")
+    return float(json.loads(line)["round_s"])
+
+
 def run(args: argparse.Namespace) -> int:
     """Run the benchmark and print its table; returns 0."""
     variants = _check(args)
     tune_allocator()
-    torch.set_num_threads(args.threads)
     base = load_train_config(args.config)
     if base.stage != "grasp":
         raise ValueError(f"--config: {args.config} is a {base.stage} config; expected a grasp config")
+    own_src = Path(__file__).resolve().parents[2]
+    jobs: list[tuple[str, Path, dict[str, Any]]] = []
+    for name in variants:
+        if "compile" in name and not compile_available("cpu"):
+            print(f"bench train: {name}: no C++ compiler; skipped", file=sys.stderr)
+            continue
+        extra: dict[str, Any] = {"bf16": "bf16" in name}
+        extra["compile"] = "compile" in name
+        jobs.append((name, own_src, extra))
+    if args.against is not None:
+        # the other tree's own config, its defaults (fp32, eager): only keys every release knows
+        jobs.append((f"against {args.against}", Path(args.against), {"bf16": False}))
+    results: dict[str, _Result] = {}
+    procs: dict[str, subprocess.Popen] = {}
     with tempfile.TemporaryDirectory(prefix="pcfgrasp-bench-train-") as tmp:
         tmp_path = Path(tmp)
         if args.data is None:
@@ -145,63 +183,30 @@ def run(args: argparse.Namespace) -> int:
                                           grasps_per_object=256)
         else:
             data = Path(args.data)
-        n_batches = args.warmup + args.steps * args.rounds
-        trainers: dict[str, Trainer] = {}
-        results: dict[str, _Result] = {}
-        batches: list[Any] = []
-        for name in variants:
-            compiled = "compile" in name
-            if compiled and not compile_available("cpu"):
-                print(f"bench train: {name}: no C++ compiler; skipped", file=sys.stderr)
-                continue
-            over = _overrides(args, data, tmp_path / name.replace("+", "_"))
-            cfg = base.replace(bf16="bf16" in name, compile=compiled, **over)
-            t = Trainer(cfg, device="cpu")
-            if not batches:
-                batches = list(t._loader(t.train_samples, t._train_sampler(0, 0)))[:n_batches]
-            t0 = time.perf_counter()
-            for b in batches[: args.warmup]:
-                t.train_step(b)
-            trainers[name] = t
-            results[name] = _Result(name, warmup_s=time.perf_counter() - t0)
-        child = None
-        if args.against is not None:
-            child_name = f"against {args.against}"
-            payload = {
-                "config": args.config,
-                "threads": args.threads,
-                "overrides": _overrides(args, data, tmp_path / "against"),
-                "batches": n_batches,
-                "warmup": args.warmup,
-                "steps": args.steps,
-            }
-            env = dict(os.environ, PYTHONPATH=str(Path(args.against).resolve()))
-            child = subprocess.Popen(
-                [sys.executable, "-c", _CHILD, json.dumps(payload)],
-                stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env,
-            )
-            line = child.stdout.readline() if child.stdout else ""
-            if not line:
-                raise RuntimeError(f"--against: the trainer of {args.against} did not start")
-            results[child_name] = _Result(child_name, warmup_s=json.loads(line)["warmup_s"])
-        i0 = args.warmup
-        for r in range(args.rounds):
-            for name, t in trainers.items():
-                t0 = time.perf_counter()
-                for s in range(args.steps):
-                    t.train_step(batches[(i0 + r * args.steps + s) % len(batches)])
-                results[name].seconds += time.perf_counter() - t0
-                results[name].steps += args.steps
-            if child is not None and child.stdin and child.stdout:
-                child.stdin.write("round\n")
-                child.stdin.flush()
-                res = results[f"against {args.against}"]
-                res.seconds += json.loads(child.stdout.readline())["round_s"]
-                res.steps += args.steps
-        if child is not None:
-            if child.stdin:
-                child.stdin.close()
-            child.wait(timeout=60)
+        try:
+            for i, (name, src, extra) in enumerate(jobs):  # one at a time: warm-ups do not overlap
+                payload = {
+                    "config": args.config,
+                    "threads": args.threads,
+                    "overrides": {**_overrides(args, data, tmp_path / f"run{i}"), **extra},
+                    "batches": args.warmup + args.steps * args.rounds,
+                    "warmup": args.warmup,
+                    "steps": args.steps,
+                }
+                procs[name], warm = _start(src, payload)
+                results[name] = _Result(name, warmup_s=warm)
+            for _ in range(args.rounds):
+                for name, proc in procs.items():
+                    results[name].seconds += _round(proc)
+                    results[name].steps += args.steps
+        finally:
+            for proc in procs.values():
+                if proc.stdin:
+                    proc.stdin.close()
+                try:
+                    proc.wait(timeout=60)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
     batch = base.batch_size if args.batch_size is None else args.batch_size
     rows = []
     ref = None

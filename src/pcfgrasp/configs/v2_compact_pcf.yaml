@@ -11,7 +11,7 @@ weight_decay: 5.0e-4
 schedule: {name: cosine, warmup_steps: 200, min_lr_ratio: 0.01}
 clip_grad_norm: 5.0
 bf16: false               # CPUs without native bf16 would refuse it; pass --bf16 where supported (2x on the CPU)
-compile: true             # torch.compile the grouped MLPs (pcfgrasp.models.pointnet2.set_compiled); eager without a compiler
+compile: false            # torch.compile of the grouped MLPs: slower than eager on the 2-core CPU (docs/measurements.md: a training step's time)
 seed: 0
 workers: 2
 shard_group: 4

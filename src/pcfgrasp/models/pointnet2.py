@@ -24,6 +24,10 @@ A third, :meth:`PointConv.enable_fused` (called by :func:`~pcfgrasp.models.fast.
 runs a folded single-part layer on the CPU as one oneDNN matrix product with the bias and ReLU fused into it
 (:func:`fused_linear`), instead of a bias broadcast, a GEMM and a ReLU pass over the output.
 
+For training, :func:`set_compiled` runs each grouped MLP's gather, layers and max-pool as one
+``torch.compile`` graph (the same function, its element-wise passes fused; whether that is faster
+depends on the machine).
+
 Layers whose input is a concatenation (``[relative xyz, features]``, PCN's ``[local, tiled global]``)
 keep one weight block per part (:class:`PointConv` with several ``in_channels``); this is the same
 function as one linear layer over the concatenation and lets the parts be applied where it is cheapest.
@@ -507,13 +511,13 @@ def set_compiled(module: nn.Module, enabled: bool) -> int:
     """Run every :class:`GroupedMLP` in ``module`` as a ``torch.compile`` graph when it trains, in place.
 
     With autograd on, a grouped MLP's gather, linear layers, BatchNorms, ReLUs and max-pool become one
-    compiled graph whose element-wise work is fused: the eager version writes and reads back every
-    ``(B, M, K, W)`` intermediate several times (BatchNorm, ReLU, their backward passes and the
-    max-pool's scatter), which takes most of a training step on the CPU. Same function (equal within
-    float rounding; tests compare values and gradients). The first step compiles each layer (tens of
-    seconds); without autograd (validation, inference) the eager path runs. On a device without a
-    compiler (:func:`compile_available`) or if compilation fails, the eager path runs instead, with a
-    warning.
+    compiled graph whose element-wise work is fused (the eager version writes and reads back every
+    ``(B, M, K, W)`` intermediate several times: BatchNorm, ReLU, their backward passes and the
+    max-pool's scatter). Same function (equal within float rounding; tests compare values and
+    gradients); whether it is faster depends on the machine (``pcfgrasp bench train``). The first step
+    compiles each layer (tens of seconds); without autograd (validation, inference) the eager path
+    runs. On a device without a compiler (:func:`compile_available`) or if compilation fails, the eager
+    path runs instead, with a warning.
 
     Returns:
         The number of grouped MLPs switched.

@@ -291,10 +291,10 @@ class TrainConfig:
         bf16: CPU / CUDA bf16 autocast of the forward pass (needs native bf16; losses stay fp32).
         compile: run every grouped MLP (gather, linear layers, BatchNorm, ReLU, max-pool) as a
             ``torch.compile`` graph while training (:func:`pcfgrasp.models.pointnet2.set_compiled`): the
-            same function with its element-wise work fused, about 1.8x the samples/s of the eager step
-            on the CPU (``docs/measurements.md``, "Training step"); the first step compiles (a minute or
-            two). Without a compiler (no C++ compiler on the CPU, no Triton on CUDA) the run trains
-            eagerly and says so. Validation always runs eagerly.
+            same function with its element-wise work fused. Whether it is faster depends on the machine
+            (measure with ``pcfgrasp bench train``; ``docs/measurements.md``, "Where a training step's
+            time goes"); the first step compiles. Without a compiler (no C++ compiler on the CPU, no
+            Triton on CUDA) the run trains eagerly and says so. Validation always runs eagerly.
         seed: seeds the network initialisation, the data order, the augmentation and dropout.
         workers: data-loader worker processes per training process (0: load in the main process).
         shard_group: the training order shuffles shards, then views within groups of this many
