@@ -73,7 +73,8 @@ def _add_common(p: argparse.ArgumentParser, stage: str) -> None:
     bf.add_argument("--no-bf16", dest="bf16", action="store_false", help="fp32 only")
     co = p.add_mutually_exclusive_group()
     co.add_argument("--compile", dest="compile", action="store_true", default=None,
-                    help="torch.compile the grouped MLPs for training (faster steps; the first compiles)")
+                    help="torch.compile the grouped MLPs for training (faster or slower by machine: "
+                    "pcfgrasp bench train; the first step compiles)")
     co.add_argument("--no-compile", dest="compile", action="store_false", help="eager training steps")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     if stage == "grasp":
