@@ -253,6 +253,15 @@ def test_score_and_width_losses_match_their_formulas() -> None:
     per_point = per_bin.mean(-1) * lab.positive
     want = (per_point.sum(1) / lab.positive.sum(1).clamp_min(1)).mean()
     torch.testing.assert_close(width_loss(wl, lab), want)
+    # the softmax cross-entropy option: -log softmax at the label bin, over the positives
+    ce = -F.log_softmax(wl, dim=-1).gather(-1, lab.width_bin.unsqueeze(-1)).squeeze(-1) * lab.positive
+    want_ce = (ce.sum(1) / lab.positive.sum(1).clamp_min(1)).mean()
+    torch.testing.assert_close(width_loss(wl, lab, LossConfig(width_loss="ce")), want_ce)
+    perfect = lab.width_one_hot * 40 - 20
+    assert float(width_loss(perfect, lab, LossConfig(width_loss="ce"))) < 1e-6
+    with pytest.raises(ValueError, match="width_loss"):
+        LossConfig(width_loss="mse")
+    assert LossConfig.from_dict(LossConfig(width_loss="ce").to_dict()).width_loss == "ce"
 
 
 def test_cosine_losses() -> None:

@@ -6,7 +6,8 @@ With ``N`` network points per sample, positives from :func:`pcfgrasp.training.la
 - **score**: per-point sigmoid BCE of the score logit against the positive mask; the mean of the
   ``topk`` largest per sample (hard-negative / hard-positive mining), then over the batch.
 - **width**: per-bin sigmoid BCE of the 10 width logits against the one-hot label, times the bin weights
-  (:data:`pcfgrasp.geometry.WIDTH_BIN_WEIGHTS`), mean over bins, summed over positives / n+.
+  (:data:`pcfgrasp.geometry.WIDTH_BIN_WEIGHTS`), mean over bins, summed over positives / n+; or, beyond
+  the paper (``LossConfig.width_loss = "ce"``), the softmax cross-entropy of the label bin.
 - **adds** (weight 10): for every predicted grasp (all ``N`` points, decoded with the argmax bin's
   width), the smallest control-point distance ``||V_pred - V_label||_F`` (the five Panda control points
   stacked, a 15-vector) over all positive label grasps of the sample and their symmetric versions
@@ -35,6 +36,7 @@ from pcfgrasp.training.labels import PointLabels
 
 __all__ = [
     "LOSS_NAMES",
+    "WIDTH_LOSSES",
     "LossConfig",
     "adds_gt2pred_loss",
     "adds_loss",
@@ -46,6 +48,9 @@ __all__ = [
     "score_loss",
     "width_loss",
 ]
+
+#: The width losses of :class:`LossConfig` (``width_loss``).
+WIDTH_LOSSES: tuple[str, ...] = ("bce", "ce")
 
 #: Keys of :func:`grasp_losses`' result besides ``total``.
 LOSS_NAMES: tuple[str, ...] = ("score", "width", "adds", "adds_gt2pred", "baseline", "approach")
@@ -65,7 +70,13 @@ class LossConfig:
         topk: points per sample in the score loss. 512 is the authors' config (``topk_confidence``);
             the paper's text says 108. Clipped to ``N``.
         min_positive_divisor: lower bound of the per-sample positive count used as a divisor (1).
-        width_bin_weights: the 10 per-bin weights of the width loss.
+        width_bin_weights: the 10 per-bin weights of the width loss (``"bce"`` only).
+        width_loss: ``"bce"`` (Contact-GraspNet's and the paper's: one bin-weighted sigmoid BCE per bin,
+            averaged over the bins) or ``"ce"`` (beyond the paper: softmax cross-entropy over the 10 bins,
+            which is what argmax accuracy asks for; the default of ``pcfgrasp train refit-width``, where it
+            beat the BCE on frozen features, ``docs/measurements.md``, "Width head"). Both sum over the
+            positives and divide by their count. The CE is larger (about ln 10 at the start), so the width
+            head weighs more in the total at the same ``width_weight``.
     """
 
     score_weight: float = 1.0
@@ -77,8 +88,13 @@ class LossConfig:
     topk: int = 512
     min_positive_divisor: float = 1.0
     width_bin_weights: tuple[float, ...] = tuple(float(w) for w in WIDTH_BIN_WEIGHTS)
+    width_loss: str = "bce"
 
     def __post_init__(self) -> None:
+        if self.width_loss not in WIDTH_LOSSES:
+            raise ValueError(
+                f"width_loss: expected one of {', '.join(WIDTH_LOSSES)}, got {self.width_loss!r}"
+            )
         for name in ("score_weight", "width_weight", "adds_weight", "adds_gt2pred_weight",
                      "baseline_weight", "approach_weight"):
             v = getattr(self, name)
@@ -108,6 +124,7 @@ class LossConfig:
             "topk": self.topk,
             "min_positive_divisor": self.min_positive_divisor,
             "width_bin_weights": list(self.width_bin_weights),
+            "width_loss": self.width_loss,
         }
 
     @classmethod
@@ -175,21 +192,28 @@ def width_loss(
     labels: PointLabels,
     config: LossConfig | None = None,
 ) -> torch.Tensor:
-    """Bin-weighted sigmoid BCE of the width bins over positives.
+    """Width-bin loss over positives: bin-weighted sigmoid BCE, or softmax CE (``config.width_loss``).
 
     Args:
         width_logits: (B, N, 10) logits.
-        labels: the point labels (``width_one_hot``, ``positive``).
-        config: bin weights and the positive divisor.
+        labels: the point labels (``width_one_hot``, ``width_bin``, ``positive``).
+        config: the loss, bin weights and the positive divisor.
 
     Returns:
-        Scalar loss.
+        Scalar loss: per sample the sum over positives divided by their count, mean over the batch.
     """
     config = config or LossConfig()
-    weights = torch.as_tensor(config.width_bin_weights, dtype=torch.float32, device=width_logits.device)
-    target = labels.width_one_hot.float()
-    bce = F.binary_cross_entropy_with_logits(width_logits.float(), target, reduction="none")
-    per_point = (bce * weights).mean(dim=-1)  # (B, N)
+    logits = width_logits.float()
+    if config.width_loss == "ce":
+        b, n, k = logits.shape
+        per_point = F.cross_entropy(
+            logits.reshape(-1, k), labels.width_bin.reshape(-1).long().clamp(0, k - 1), reduction="none"
+        ).reshape(b, n)
+    else:
+        weights = torch.as_tensor(config.width_bin_weights, dtype=torch.float32, device=logits.device)
+        target = labels.width_one_hot.float()
+        bce = F.binary_cross_entropy_with_logits(logits, target, reduction="none")
+        per_point = (bce * weights).mean(dim=-1)  # (B, N)
     masked = per_point * labels.positive.float()
     return (masked.sum(dim=1) / _divisor(labels.positive, config)).mean()
 
