@@ -19,10 +19,10 @@ from pcfgrasp.models import (
     pointnet2,
     prepare_for_inference,
 )
+from pcfgrasp.models.fast import compile_available
 from pcfgrasp.models.pointnet2 import (
     PointConv,
     SetAbstractionMSG,
-    compile_available,
     set_compiled,
     set_pregroup,
 )

@@ -11,7 +11,8 @@ from safetensors.torch import load_file
 from _helpers import tiny_completion, tiny_config, tiny_data
 from pcfgrasp.cli import main
 from pcfgrasp.models import bf16_supported, load_model
-from pcfgrasp.models.pointnet2 import GroupedMLP, compile_available
+from pcfgrasp.models.fast import compile_available
+from pcfgrasp.models.pointnet2 import GroupedMLP
 from pcfgrasp.training import trainer as trainer_module
 from pcfgrasp.training.config import ScheduleConfig
 from pcfgrasp.training.trainer import Trainer, train

@@ -36,7 +36,7 @@ from typing import Any
 from pcfgrasp._runtime import tune_allocator
 from pcfgrasp.bench import Column, format_table
 from pcfgrasp.models import bf16_supported
-from pcfgrasp.models.pointnet2 import compile_available
+from pcfgrasp.models.fast import compile_available
 from pcfgrasp.training.config import load_train_config
 from pcfgrasp.training.dataset import make_synthetic_dataset
 
@@ -44,10 +44,10 @@ VARIANT_NAMES: tuple[str, ...] = ("fp32", "bf16", "compile", "bf16+compile")
 
 _COMPLETION = Path(__file__).resolve().parents[1] / "weights" / "default_completion.safetensors"
 
-# The child process of --against: only APIs that every pcfgrasp release with a Trainer has.
+# The process of one variant (this tree's or --against's): only APIs every release with a Trainer has.
 _CHILD = textwrap.dedent(
     """
-    import dataclasses, json, sys, time, torch
+    import dataclasses, itertools, json, sys, time, torch
     from pcfgrasp.training.config import load_train_config
     from pcfgrasp.training.trainer import Trainer
     a = json.loads(sys.argv[1])
@@ -56,7 +56,7 @@ _CHILD = textwrap.dedent(
     known = {f.name for f in dataclasses.fields(cfg)}  # an older tree may lack newer fields
     cfg = cfg.replace(**{k: v for k, v in a["overrides"].items() if k in known})
     t = Trainer(cfg, device="cpu")
-    batches = list(t._loader(t.train_samples, t._train_sampler(0, 0)))[: a["batches"]]
+    batches = list(itertools.islice(t._loader(t.train_samples, t._train_sampler(0, 0)), a["batches"]))
     t0 = time.perf_counter()
     for b in batches[: a["warmup"]]:
         t.train_step(b)
@@ -77,7 +77,6 @@ class _Result:
     name: str
     warmup_s: float = 0.0
     seconds: float = 0.0
-    steps: int = 0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -168,9 +167,7 @@ def run(args: argparse.Namespace) -> int:
         if "compile" in name and not compile_available("cpu"):
             print(f"bench train: {name}: no C++ compiler; skipped", file=sys.stderr)
             continue
-        extra: dict[str, Any] = {"bf16": "bf16" in name}
-        extra["compile"] = "compile" in name
-        jobs.append((name, own_src, extra))
+        jobs.append((name, own_src, {"bf16": "bf16" in name, "compile": "compile" in name}))
     if args.against is not None:
         # the other tree's own config, its defaults (fp32, eager): only keys every release knows
         jobs.append((f"against {args.against}", Path(args.against), {"bf16": False}))
@@ -198,7 +195,6 @@ def run(args: argparse.Namespace) -> int:
             for _ in range(args.rounds):
                 for name, proc in procs.items():
                     results[name].seconds += _round(proc)
-                    results[name].steps += args.steps
         finally:
             for proc in procs.values():
                 if proc.stdin:
@@ -208,13 +204,14 @@ def run(args: argparse.Namespace) -> int:
                 except subprocess.TimeoutExpired:
                     proc.kill()
     batch = base.batch_size if args.batch_size is None else args.batch_size
+    steps = args.rounds * args.steps
     rows = []
     ref = None
     for res in results.values():
-        sps = res.steps * batch / res.seconds if res.seconds > 0 else float("nan")
+        sps = steps * batch / res.seconds if res.seconds > 0 else float("nan")
         ref = sps if ref is None else ref
         rows.append({"variant": res.name, "warmup_s": res.warmup_s, "samples_s": sps, "ratio": sps / ref,
-                     "steps": res.steps})
+                     "steps": steps})
     print(f"training steps of {args.config}, batch {batch}, {args.threads} thread(s), "
           f"{args.rounds} rounds of {args.steps} steps per variant, data "
           f"{'synthetic boxes' if args.data is None else args.data}")

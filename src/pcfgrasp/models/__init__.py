@@ -24,7 +24,13 @@ from pcfgrasp.models.config import (
     PCFLayerConfig,
     SetAbstractionConfig,
 )
-from pcfgrasp.models.fast import autocast_context, bf16_supported, is_prepared, prepare_for_inference
+from pcfgrasp.models.fast import (
+    autocast_context,
+    bf16_supported,
+    compile_available,
+    is_prepared,
+    prepare_for_inference,
+)
 from pcfgrasp.models.grasp_net import GraspNet, GraspNetOutput, decode_grasps
 from pcfgrasp.models.pcf_layer import PCFLayer
 
@@ -45,6 +51,7 @@ __all__ = [
     "autocast_context",
     "bf16_supported",
     "build_model",
+    "compile_available",
     "decode_grasps",
     "is_prepared",
     "load_model",

@@ -7,6 +7,8 @@
   in eval mode (tests check 1e-5). Its point-wise layers run as fused oneDNN products with bias and ReLU
   (:meth:`~pcfgrasp.models.pointnet2.PointConv.enable_fused`) on the CPU. The copy cannot be trained
   or saved (save the original).
+- :func:`compile_available`: whether ``torch.compile`` (used by
+  :func:`~pcfgrasp.models.pointnet2.set_compiled` for training) has a compiler on a device.
 - :func:`autocast_context` / :func:`bf16_supported`: bf16 autocast on CPUs with native bf16 (AVX-512
   BF16 / AMX) or on CUDA; the point geometry (FPS, ball query, 3-NN weights) always stays in fp32.
   ``pcfgrasp bench models`` reports its accuracy against fp32.
@@ -21,13 +23,16 @@ from __future__ import annotations
 import contextlib
 import copy
 import functools
+import importlib.util
+import os
+import shutil
 
 import torch
 from torch import nn
 
 from pcfgrasp.models.pointnet2 import PointConv, fold_batchnorm, set_pregroup
 
-__all__ = ["autocast_context", "bf16_supported", "is_prepared", "prepare_for_inference"]
+__all__ = ["autocast_context", "bf16_supported", "compile_available", "is_prepared", "prepare_for_inference"]
 
 _PREPARED_ATTR = "_pcfgrasp_prepared"
 
@@ -54,6 +59,21 @@ def bf16_supported(device: torch.device | str = "cpu") -> bool:
         return torch.cuda.is_available() and torch.cuda.is_bf16_supported()
     if device.type == "cpu":
         return _cpu_bf16()
+    return False
+
+
+def compile_available(device: torch.device | str = "cpu") -> bool:
+    """Whether :func:`~pcfgrasp.models.pointnet2.set_compiled` can be expected to work on ``device``.
+
+    CPU: torch's inductor backend needs a C++ compiler (``$CXX``, ``c++``, ``g++`` or ``clang++`` on the
+    ``PATH``); CUDA: it needs Triton. Even then a failing compilation falls back to eager (with a warning).
+    """
+    device = torch.device(device)
+    if device.type == "cpu":
+        cxx = os.environ.get("CXX")
+        return any(shutil.which(c) for c in ([cxx] if cxx else []) + ["c++", "g++", "clang++"])
+    if device.type == "cuda":
+        return importlib.util.find_spec("triton") is not None
     return False
 
 

@@ -37,10 +37,7 @@ Why these layouts and code paths: ``docs/measurements.md``, section "PointNet++ 
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import os
-import shutil
 import warnings
 from collections.abc import Callable, Sequence
 
@@ -66,7 +63,6 @@ __all__ = [
     "SetAbstractionAll",
     "SetAbstractionMSG",
     "SharedMLP",
-    "compile_available",
     "fold_batchnorm",
     "fused_linear",
     "fused_linear_available",
@@ -433,18 +429,15 @@ class GroupedMLP(nn.Module):
         global _COMPILE_FAILED
         if _COMPILE_FAILED:
             return self._block(*args)
-        first = self._compiled_block is None
-        if first:
-            _raise_recompile_limit()
-            self._compiled_block = torch.compile(self._block, dynamic=False)
-        assert self._compiled_block is not None
-        if not first:
+        if self._compiled_block is not None:
             return self._compiled_block(*args)
+        _raise_recompile_limit()
+        block = torch.compile(self._block, dynamic=False)
         try:
-            return self._compiled_block(*args)
+            out = block(*args)
+        except (ValueError, IndexError, TypeError):
+            raise  # the caller's error, not the compiler's
         except Exception as exc:  # no C++ compiler, an unsupported build: the same function runs eagerly
-            if isinstance(exc, (ValueError, IndexError, TypeError)):
-                raise
             _COMPILE_FAILED = True
             warnings.warn(
                 f"torch.compile failed ({type(exc).__name__}: {str(exc).splitlines()[0][:200]}); "
@@ -452,8 +445,9 @@ class GroupedMLP(nn.Module):
                 RuntimeWarning,
                 stacklevel=2,
             )
-            self._compiled_block = None
             return self._block(*args)
+        self._compiled_block = block
+        return out
 
     def _block(
         self,
@@ -492,21 +486,6 @@ def _raise_recompile_limit() -> None:
             setattr(config, name, _RECOMPILE_LIMIT)
 
 
-def compile_available(device: torch.device | str = "cpu") -> bool:
-    """Whether :func:`set_compiled` can be expected to work on ``device``.
-
-    CPU: torch's inductor backend needs a C++ compiler (``$CXX``, ``c++``, ``g++`` or ``clang++`` on the
-    ``PATH``); CUDA: it needs Triton. Even then a failing compilation falls back to eager (with a warning).
-    """
-    device = torch.device(device)
-    if device.type == "cpu":
-        cxx = os.environ.get("CXX")
-        return any(shutil.which(c) for c in ([cxx] if cxx else []) + ["c++", "g++", "clang++"])
-    if device.type == "cuda":
-        return importlib.util.find_spec("triton") is not None
-    return False
-
-
 def set_compiled(module: nn.Module, enabled: bool) -> int:
     """Run every :class:`GroupedMLP` in ``module`` as a ``torch.compile`` graph when it trains, in place.
 
@@ -516,8 +495,8 @@ def set_compiled(module: nn.Module, enabled: bool) -> int:
     max-pool's scatter). Same function (equal within float rounding; tests compare values and
     gradients); whether it is faster depends on the machine (``pcfgrasp bench train``). The first step
     compiles each layer (tens of seconds); without autograd (validation, inference) the eager path
-    runs. On a device without a compiler (:func:`compile_available`) or if compilation fails, the eager
-    path runs instead, with a warning.
+    runs. On a device without a compiler (:func:`pcfgrasp.models.fast.compile_available`) or if
+    compilation fails, the eager path runs instead, with a warning.
 
     Returns:
         The number of grouped MLPs switched.

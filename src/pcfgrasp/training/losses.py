@@ -205,10 +205,7 @@ def width_loss(
     config = config or LossConfig()
     logits = width_logits.float()
     if config.width_loss == "ce":
-        b, n, k = logits.shape
-        per_point = F.cross_entropy(
-            logits.reshape(-1, k), labels.width_bin.reshape(-1).long().clamp(0, k - 1), reduction="none"
-        ).reshape(b, n)
+        per_point = F.cross_entropy(logits.transpose(1, 2), labels.width_bin, reduction="none")  # (B, N)
     else:
         weights = torch.as_tensor(config.width_bin_weights, dtype=torch.float32, device=logits.device)
         target = labels.width_one_hot.float()

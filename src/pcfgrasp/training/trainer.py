@@ -58,8 +58,8 @@ from pcfgrasp._runtime import tune_allocator
 from pcfgrasp.models.build import build_model, checkpoint_paths, load_model, read_config
 from pcfgrasp.models.completion import CompletionNet
 from pcfgrasp.models.config import CompletionConfig, GraspNetConfig
-from pcfgrasp.models.fast import autocast_context, bf16_supported
-from pcfgrasp.models.pointnet2 import compile_available, set_compiled
+from pcfgrasp.models.fast import autocast_context, bf16_supported, compile_available
+from pcfgrasp.models.pointnet2 import set_compiled
 from pcfgrasp.models.pretrained import find_checkpoint, resolve_model_checkpoint
 from pcfgrasp.training import distributed as dist_utils
 from pcfgrasp.training.checkpoint import atomic_write_text, load_checkpoint, save_checkpoint
