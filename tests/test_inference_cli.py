@@ -150,6 +150,29 @@ def test_demo_untrained_and_refusal(tmp_path, capsys) -> None:
     assert "UNTRAINED" in html and "<script src" not in html
 
 
+def test_demo_survey_labeller_verdict(files, tmp_path, capsys) -> None:
+    """The survey's verdict comes from the labeller, whatever the network: a book lying flat (seed 0: 4.9 cm
+    thick, 24-26 cm across) has no grasp from the table; a banana (3.3 cm high) has many."""
+    out = tmp_path / "s"
+    rc, stdout, err = _run(["demo", "--survey", "1", "--objects", "book,banana", "--checkpoint",
+                            str(files["ckpt"]), "--out", str(out), "--threads", "1"], capsys)
+    assert rc == 0, err
+    doc = json.loads((out / "survey.json").read_text())
+    rows = {r["category"]: r for r in doc["rows"]}
+    assert set(rows) == {"book", "banana"} and doc["planner"]["collision"] is True
+    assert rows["book"]["label_candidates"] == 0 and rows["book"]["label_successes"] == 0
+    assert rows["banana"]["label_successes"] > 100
+    for r in rows.values():
+        assert r["collisions"] <= r["checked"] and 0 <= r["grasps"] <= 50
+    table = (out / "survey.md").read_text()
+    assert "| book | 1 | 0 | 0 |" in table and "| banana | 1 | 1 | 1 |" in table and table.strip() in stdout
+    for argv, text in ((["--survey", "0"], "--survey"), (["--objects", "book"], "--objects"),
+                       (["--survey", "1", "--objects", "spaceship"], "spaceship"),
+                       (["--survey", "1", "--no-collision"], "--no-collision")):
+        rc, _, err = _run(["demo", "--checkpoint", str(files["ckpt"]), "--out", str(out), *argv], capsys)
+        assert rc != 0 and text in err and len(err.strip().splitlines()) == 1, (argv, err)
+
+
 # ------------------------------------------------------------------------------------------- bad inputs
 
 

@@ -249,6 +249,37 @@ def test_lazy_select_replaces_rejected_grasps() -> None:
     assert set(idx3.tolist()) == {int(f) for f in few if f in checked}
 
 
+def test_lazy_select_keeps_searching_while_nothing_passed() -> None:
+    rng = np.random.default_rng(4)
+    scores = rng.random(300)
+    contacts = rng.random((300, 3)) * 0.1
+    free = np.argsort(scores)[:3]  # only the three worst grasps pass
+    calls: list[np.ndarray] = []
+
+    def worst_only(idx: np.ndarray) -> np.ndarray:
+        calls.append(idx.copy())
+        return np.isin(idx, free)
+
+    idx, n = lazy_select(scores, contacts, 10, worst_only, max_checks=40)  # the old budget alone
+    assert len(idx) == 0 and n == 40
+    for empty in (None, 300, 1000):
+        calls.clear()
+        idx, n = lazy_select(scores, contacts, 10, worst_only, max_checks=40, max_checks_empty=empty)
+        assert len(idx) >= 1 and set(idx.tolist()) <= set(free.tolist())
+        seen = np.concatenate(calls)
+        assert n == len(seen) == len(set(seen.tolist())) <= 300
+        # it stops in the first round in which a grasp passes
+        first = next(i for i, c in enumerate(calls) if np.isin(c, free).any())
+        assert first == len(calls) - 1
+    # a budget of its own: 100 checks in all, then it gives up
+    idx, n = lazy_select(scores, contacts, 10, worst_only, max_checks=40, max_checks_empty=100)
+    assert len(idx) == 0 and n == 100
+    # once something passed, the usual budget applies: every grasp passes, 40 checks fill the list
+    idx, n = lazy_select(scores, contacts, 10, lambda i: np.ones(len(i), bool), max_checks=40,
+                         max_checks_empty=None)
+    assert n == 10 and len(idx) == 10
+
+
 def test_predicted_opening_follows_the_width_head(planner, scene, depth_result) -> None:
     r = planner.with_config(opening="predicted").plan(scene.observation)
     # the same grasps; only the commanded opening changes: min(width + 5 mm, 8 cm)
@@ -259,11 +290,17 @@ def test_predicted_opening_follows_the_width_head(planner, scene, depth_result) 
 
 def test_collision_and_reachability_filters(planner, scene) -> None:
     # point-cloud input: the scene of the collision filter defaults to the object points themselves
-    p = planner.with_config(collision=True, reachability=True, max_grasps=2, max_filter_checks=6)
+    p = planner.with_config(collision=True, reachability=True, max_grasps=2, max_filter_checks=6,
+                            max_filter_checks_empty=0)
     pts = _object_points(scene)
     r = p.plan(pts, T_robot_camera=scene.observation.T_robot_camera)
     info = r.info
     assert info["n_checked"] <= 6 and len(r) <= 2
+    # by default the search goes on while nothing passed: either a grasp is found or every one was checked
+    d = planner.with_config(collision=True, reachability=True, max_grasps=2, max_filter_checks=6)
+    rd = d.plan(pts, T_robot_camera=scene.observation.T_robot_camera)
+    assert len(rd) >= len(r) and rd.info["n_checked"] >= info["n_checked"]
+    assert len(rd) > 0 or rd.info["n_checked"] == rd.info["n_candidates"]
     assert info["n_collisions"] + info["n_unreachable"] <= info["n_checked"]
     assert r.joints is not None and r.joints.shape == (len(r), 7)
     if len(r):
@@ -315,8 +352,14 @@ def test_closing_filter_keeps_grasps_that_close_on_the_object(planner, scene) ->
     if len(r):
         assert (closing_region_counts(r.poses, r.openings, pts) >= 5).all()
     # nothing can hold more points than the object has: every grasp is rejected, and counted
-    none = planner.with_config(closing_min_points=len(pts) + 1, max_filter_checks=8).plan(pts)
+    none = planner.with_config(closing_min_points=len(pts) + 1, max_filter_checks=8,
+                               max_filter_checks_empty=0).plan(pts)
     assert len(none) == 0 and none.info["n_empty"] == none.info["n_checked"] == 8
+    # ... and, searching on while nothing passed, every network grasp is checked before giving up
+    every = planner.with_config(closing_min_points=len(pts) + 1, max_filter_checks=8).plan(pts)
+    n = every.info["n_candidates"]
+    assert len(every) == 0 and every.info["n_empty"] == every.info["n_checked"] == n
+    assert every.why_empty() is not None and "would close on nothing" in every.why_empty()
     off = planner.plan(pts)
     assert off.info["n_empty"] == 0
 
@@ -395,6 +438,19 @@ def test_empty_result_table() -> None:
     r = PlanResult(z((0, 4, 4)), z(0), z(0), z(0), z(0), z((0, 3)), z((4, 3)), None, z(3),
                    z(0, dtype=np.int64))
     assert len(r) == 0 and r.best is None and "no grasp" in r.table()
+    assert r.why_empty() == "the network proposed no grasp"
+    r.info = {"n_candidates": 1024, "n_checked": 256, "n_collisions": 256, "n_unreachable": 0, "n_empty": 0}
+    text = r.why_empty()
+    assert text is not None and text in r.table()
+    assert "256 best of 1024" in text and "256 collide" in text and "768 were not checked" in text
+    assert "unreach" not in text and "parallel gripper cannot take" in text
+    r.info = {"n_candidates": 300, "n_checked": 300, "n_collisions": 200, "n_unreachable": 100, "n_empty": 0}
+    text = r.why_empty()
+    assert text is not None and "200 collide" in text and "100 are out of the arm's reach" in text
+    assert "not checked" not in text and "parallel gripper" not in text
+    full = PlanResult(z((1, 4, 4)), z(1), z(1), z(1), z(1), z((1, 3)), z((4, 3)), None, z(3),
+                      z(1, dtype=np.int64))
+    assert full.why_empty() is None
 
 
 # -------------------------------------------------------------------------------------------------- bench

@@ -181,6 +181,12 @@ def _add_planner_arguments(p: argparse.ArgumentParser) -> None:
                    help="keep only grasps the Panda reaches (IK; needs --camera-to-robot)")
     s.add_argument("--pregrasp-offset", type=float, default=d.pregrasp_offset, metavar="M",
                    help=f"pre-grasp distance for the reachability check (default {d.pregrasp_offset} m)")
+    s.add_argument("--max-filter-checks", type=int, default=d.max_filter_checks, metavar="N",
+                   help="check at most N network grasps with the collision / closing / reachability filters "
+                        f"once one has passed (default {d.max_filter_checks})")
+    s.add_argument("--max-filter-checks-empty", type=int, default=d.max_filter_checks_empty, metavar="N",
+                   help="while none has passed, go on checking up to N grasps (default: every network "
+                        "grasp; 0: stop at --max-filter-checks)")
 
 
 def _planner_config(args: argparse.Namespace, collision: bool, **pre: Any) -> Any:
@@ -207,6 +213,8 @@ def _planner_config(args: argparse.Namespace, collision: bool, **pre: Any) -> An
         reachability=args.reachability,
         pregrasp_offset=args.pregrasp_offset,
         threads=args.threads,
+        max_filter_checks=args.max_filter_checks,
+        max_filter_checks_empty=args.max_filter_checks_empty,
     )
 
 
@@ -276,6 +284,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     d.add_argument("--no-collision", dest="collision", action="store_false", help="skip the collision filter")
     d.add_argument("--no-png", action="store_true", help="do not write demo.png")
     d.add_argument("--no-html", action="store_true", help="do not write demo.html")
+    d.add_argument("--survey", type=int, default=None, metavar="N",
+                   help="instead of one scene: plan on seeds 0..N-1 of each object of --objects and compare "
+                        "with the data-v2 labeller's verdict of whether a grasp from the table exists "
+                        "(writes survey.md and survey.json to --out)")
+    d.add_argument("--objects", default=None, metavar="A,B,...",
+                   help="object categories of --survey (default: the ten of Table I)")
     _add_planner_arguments(d)
     d.set_defaults(func=_demo)
 
@@ -408,8 +422,36 @@ def _save_scene(args: argparse.Namespace, planner: Any, plan: Any, data: Any, T:
 def _demo(args: argparse.Namespace) -> int:
     from pcfgrasp.inference.demo import run_demo
 
+    if args.survey is not None or args.objects is not None:
+        return _demo_survey(args)
     config = _planner_config(args, bool(args.collision))
     run_demo(out_dir=args.out, category=args.object, seed=args.seed, view=args.view, weights=args.weights,
              checkpoint=args.checkpoint, allow_untrained=args.allow_untrained, top=args.top, config=config,
              collision=args.collision, device=args.device, png=not args.no_png, html=not args.no_html)
+    return 0
+
+
+def _demo_survey(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from pcfgrasp.inference.demo import survey_demo, survey_table
+
+    if args.survey is None:
+        raise ValueError("--objects: only used with --survey N")
+    if args.survey < 1:
+        raise ValueError(f"--survey: expected a positive number of seeds, got {args.survey}")
+    if args.collision is False:
+        raise ValueError("--survey: counts collision-free grasps; drop --no-collision")
+    cats = None if args.objects is None else [c.strip() for c in args.objects.split(",") if c.strip()]
+    config = _planner_config(args, True)
+    rows = survey_demo(cats, args.survey, args.view, args.weights, args.checkpoint, config, args.device)
+    table = survey_table(rows)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "survey.md").write_text(table + "\n")
+    doc = {"weights": args.weights if args.checkpoint is None else str(args.checkpoint),
+           "planner": dataclasses.asdict(config), "rows": [dataclasses.asdict(r) for r in rows]}
+    (out / "survey.json").write_text(json.dumps(doc, indent=1, default=str) + "\n")
+    print(table)
+    print(f"wrote {out / 'survey.md'}, {out / 'survey.json'}")
     return 0

@@ -93,8 +93,13 @@ class PlannerConfig:
             make the threads wait on each other; a positive count fixes them.
 
     Budget and randomness:
-        max_filter_checks: at most this many grasps are checked by the lazy filters per call (they run
-            on the selected grasps only, see :mod:`pcfgrasp.inference.planner`).
+        max_filter_checks: at most this many grasps are checked by the lazy filters per call once one
+            has passed (they run on the selected grasps only, see :mod:`pcfgrasp.inference.planner`).
+        max_filter_checks_empty: while no grasp has passed, checking goes on up to this many grasps
+            (``None``: every network grasp) and stops as soon as one passes. Not in Contact-GraspNet; why:
+            with the budget of 256 alone, a demo banana whose 256 best grasps all touched the table got no
+            grasp although lower-ranked ones were free (``docs/measurements.md``, section "Planner: grasps
+            on every graspable scene").
         seed: seed of the random subsampling of huge clouds (input and collision scene).
     """
 
@@ -129,6 +134,7 @@ class PlannerConfig:
     threads: int = 0
     # -- budget and randomness
     max_filter_checks: int = 256
+    max_filter_checks_empty: int | None = None
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -153,6 +159,8 @@ class PlannerConfig:
             check_int(getattr(self, name), name, lowest)
         if self.max_spread is not None:
             check_int(self.max_spread, "max_spread", 0)
+        if self.max_filter_checks_empty is not None:
+            check_int(self.max_filter_checks_empty, "max_filter_checks_empty", 0)
         for name in ("score_threshold", "fill_threshold"):
             if getattr(self, name) is not None:
                 put(self, name, check_number(getattr(self, name), name))

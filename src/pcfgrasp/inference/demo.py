@@ -39,7 +39,10 @@ from pcfgrasp.inference.planner import UNTRAINED_NOTE, load_planner
 from pcfgrasp.inference.result import PlanResult
 from pcfgrasp.observation import Observation
 
-__all__ = ["DemoReport", "DemoScene", "demo_scene", "robot_pose_opposite_camera", "run_demo"]
+__all__ = [
+    "DemoReport", "DemoScene", "SurveyRow", "demo_scene", "robot_pose_opposite_camera", "run_demo",
+    "survey_demo", "survey_table",
+]
 
 #: Distance of the robot base from the object in the demo (metres, in the table plane).
 ROBOT_DISTANCE: float = 0.55
@@ -57,6 +60,7 @@ class DemoScene:
         object_name: the object's name.
         view_index: the rendered view.
         n_visible: object pixels with valid depth.
+        object_mesh: the object where it rests, world frame (a ``trimesh.Trimesh``; table top z = 0).
     """
 
     observation: Observation
@@ -65,6 +69,7 @@ class DemoScene:
     object_name: str
     view_index: int
     n_visible: int
+    object_mesh: object = None
 
 
 @dataclass
@@ -147,6 +152,7 @@ def demo_scene(category: str = "mug", seed: int = 0, view: int = 0,
         object_name=v.object_name,
         view_index=v.view_index,
         n_visible=v.n_visible,
+        object_mesh=scene.object_mesh,
     )
 
 
@@ -233,3 +239,133 @@ def run_demo(
     if not planner.trained:
         say(f"WARNING: {UNTRAINED_NOTE}.")
     return DemoReport(scene=scene, result=result, files=files, trained=planner.trained, seconds=seconds)
+
+
+# ------------------------------------------------------------------------------------------- survey
+
+
+@dataclass(frozen=True)
+class SurveyRow:
+    """One demo scene of :func:`survey_demo`.
+
+    Attributes:
+        category, seed, view: the scene (:func:`demo_scene`); ``view`` is the view actually rendered.
+        object_name: the object's name.
+        label_candidates: antipodal candidates free of the object and the table in the pose the object
+            rests in (:func:`pcfgrasp.data.context.label_pose`, the data-v2 labeller).
+        label_successes: how many of them the pad-ray labeller calls a success; 0 means that the
+            labeller finds no grasp a parallel gripper can take from the table in this pose.
+        grasps: grasps the planner returned after its filters.
+        checked, collisions: network grasps the lazy filters checked, and how many of them collided.
+        plan_ms: the planner's wall time.
+    """
+
+    category: str
+    seed: int
+    view: int
+    object_name: str
+    label_candidates: int
+    label_successes: int
+    grasps: int
+    checked: int
+    collisions: int
+    plan_ms: float
+
+    @property
+    def graspable(self) -> bool:
+        """Whether the labeller finds a successful grasp in this resting pose."""
+        return self.label_successes > 0
+
+
+def survey_demo(
+    categories: tuple[str, ...] | list[str] | None = None,
+    seeds: int = 10,
+    view: int = 0,
+    weights: str = "default",
+    checkpoint: str | Path | None = None,
+    config: PlannerConfig | None = None,
+    device: str | None = None,
+    label_candidates: int = 500,
+    progress: bool = True,
+) -> list[SurveyRow]:
+    """Plan on many demo scenes and say, per scene, whether a grasp from the table exists at all.
+
+    For every category and seed ``0 .. seeds - 1`` it renders :func:`demo_scene` (view ``view``), plans
+    with the shipped weights (collision filter on) and labels the object where it rests with the data-v2
+    labeller (:func:`pcfgrasp.data.context.label_pose`, ``label_candidates`` candidates). A scene whose
+    resting pose has no candidate free of the object and the table (a book or a closed laptop lying flat,
+    a bowl upside down) cannot be taken from the table by a parallel gripper: a planner that returns
+    nothing there is right.
+
+    Args:
+        categories: object categories (default: the ten of Table I,
+            :data:`pcfgrasp.data.objects.TEST_CATEGORIES`).
+        seeds: scenes per category (>= 1).
+        view: first view index to try (0-7).
+        weights, checkpoint, device: the network (as :func:`run_demo`).
+        config: planner settings (default :class:`PlannerConfig`; its collision filter is used as given).
+        label_candidates: candidates the labeller draws per scene (>= 1).
+        progress: show a progress bar.
+
+    Returns:
+        One :class:`SurveyRow` per scene, in category then seed order.
+    """
+    from tqdm import tqdm
+
+    from pcfgrasp.data.context import ContextLabelConfig, label_pose
+    from pcfgrasp.data.objects import CATEGORIES, TEST_CATEGORIES
+    from pcfgrasp.validation import check_int
+
+    cats = tuple(TEST_CATEGORIES if categories is None else categories)
+    if not cats:
+        raise ValueError("categories: expected at least one object category")
+    unknown = [c for c in cats if c not in CATEGORIES]
+    if unknown:
+        raise ValueError(f"categories: unknown {unknown} (known: {', '.join(CATEGORIES)})")
+    check_int(seeds, "seeds", 1)
+    check_int(label_candidates, "label_candidates", 1)
+    planner = load_planner(weights, checkpoint, False, PlannerConfig() if config is None else config, device)
+    label_cfg = ContextLabelConfig(n_candidates=int(label_candidates))
+    rows: list[SurveyRow] = []
+    jobs = [(c, s) for c in cats for s in range(int(seeds))]
+    for cat, seed in tqdm(jobs, desc="demo survey", unit="scene", disable=not progress):
+        scene = demo_scene(cat, seed, view)
+        result = planner.plan(scene.observation)
+        labels = label_pose(scene.object_mesh, label_cfg, rng=seed)
+        rows.append(SurveyRow(
+            category=cat, seed=seed, view=scene.view_index, object_name=scene.object_name,
+            label_candidates=len(labels.transforms), label_successes=int(labels.success.sum()),
+            grasps=len(result), checked=int(result.info.get("n_checked", 0)),
+            collisions=int(result.info.get("n_collisions", 0)), plan_ms=float(result.timings["total"]),
+        ))
+    return rows
+
+
+def survey_table(rows: list[SurveyRow]) -> str:
+    """A Markdown table of :func:`survey_demo` rows per category, with a total row.
+
+    Columns: scenes; scenes whose resting pose has free candidates (free of the object and the table) and
+    label successes; on how many of the scenes with label successes the planner returned grasps; on how
+    many of those without it still did (the labeller's pad rules are stricter than the cell's physics:
+    for example an apple that fills the open hand fails the 5 mm clearance beside each finger); and the
+    median plan time.
+    """
+    cats = list(dict.fromkeys(r.category for r in rows))
+    head = ("| category | scenes | with free candidates | with label successes | planner grasps where "
+            "labels succeed | planner grasps where none succeed | plan ms (median) |\n"
+            "|---|---|---|---|---|---|---|")
+    lines = [head]
+
+    def line(name: str, rs: list[SurveyRow]) -> str:
+        g = [r for r in rs if r.graspable]
+        u = [r for r in rs if not r.graspable]
+        free = sum(r.label_candidates > 0 for r in rs)
+        ok = sum(r.grasps > 0 for r in g)
+        still = sum(r.grasps > 0 for r in u)
+        ms = float(np.median([r.plan_ms for r in rs])) if rs else float("nan")
+        return f"| {name} | {len(rs)} | {free} | {len(g)} | {ok} / {len(g)} | {still} / {len(u)} | {ms:.0f} |"
+
+    for c in cats:
+        lines.append(line(c, [r for r in rows if r.category == c]))
+    lines.append(line("**all**", rows))
+    return "\n".join(lines)

@@ -17,7 +17,9 @@
 
 The expensive filters (closing, collision, IK) run lazily: only the grasps the selection picks are checked; a
 rejected grasp is removed and the selection re-run over the rest, until the selected set passes, the
-candidates run out, or ``PlannerConfig.max_filter_checks`` grasps have been checked.
+candidates run out, or ``PlannerConfig.max_filter_checks`` grasps have been checked; while none has
+passed, the search goes on (``PlannerConfig.max_filter_checks_empty``, by default every candidate) and stops
+as soon as one passes.
 
 Frames: ``camera`` is the OpenCV camera frame of the input (x right, y down, z forward); ``robot`` the
 robot base frame, reached with ``T_robot_camera`` (the camera pose in the robot frame: ``p_r = R p_c +
@@ -689,7 +691,7 @@ def _lazy_filters(
     lazy = cfg.collision or cfg.reachability or closing
     chosen, n_checked = lazy_select(
         final, contacts, k, check if lazy else None, cfg.max_filter_checks, cfg.score_threshold,
-        cfg.min_distance, cfg.max_spread, cfg.fill_threshold,
+        cfg.min_distance, cfg.max_spread, cfg.fill_threshold, cfg.max_filter_checks_empty,
     )
     stats = {"n_checked": n_checked, **counts}
     return chosen, (None if joints is None else joints[chosen]), stats
@@ -733,20 +735,26 @@ def lazy_select(
     min_distance: float | None = None,
     max_spread: int | None = None,
     fill_threshold: float | None = None,
+    max_checks_empty: int | None = 0,
 ) -> tuple[np.ndarray, int]:
     """Spread-out top-k (:func:`~pcfgrasp.inference.select.select_grasps`) with an expensive filter.
 
     ``check`` is called only on selected grasps it has not seen; the ones it rejects are removed and the
     selection is re-run over the rest, until every selected grasp has passed, no candidate is left, or
     ``max_checks`` grasps have been checked (then the selection is re-run over the grasps that passed).
+    While no grasp has passed, checking goes on up to ``max_checks_empty`` grasps in total and stops at
+    the first round in which one passes: a scene whose best grasps all collide still gets a grasp when a
+    lower-ranked one is free, and the usual budget bounds the time spent filling the list.
 
     Args:
         scores: (M,) final scores.
         contacts: (M, 3) contact points, metres.
         k: hard limit on the number returned.
         check: ``check(indices (n,) int64) -> (n,) bool`` (True = keep), or ``None`` for no filter.
-        max_checks: the most grasps ``check`` sees in total (>= 1).
+        max_checks: the most grasps ``check`` sees in total once one has passed (>= 1).
         threshold, min_distance, max_spread, fill_threshold: as :func:`select_grasps`.
+        max_checks_empty: the most grasps ``check`` sees in total while none has passed (values below
+            ``max_checks`` mean ``max_checks``; ``None``: every candidate).
 
     Returns:
         ``(indices (<= k,) int64 best first, number of grasps checked)``.
@@ -754,6 +762,9 @@ def lazy_select(
     scores = np.asarray(scores, dtype=np.float64)
     m = len(scores)
     check_int(max_checks, "max_checks")
+    if max_checks_empty is not None:
+        check_int(max_checks_empty, "max_checks_empty", 0)
+    empty_budget = m if max_checks_empty is None else max(max_checks, max_checks_empty)
     rejected = np.zeros(m, dtype=bool)
     passed = np.zeros(m, dtype=bool)
 
@@ -773,7 +784,7 @@ def lazy_select(
         todo = chosen[~passed[chosen]]
         if not len(todo):
             break
-        budget = max_checks - n_checked
+        budget = (max_checks if passed.any() else empty_budget) - n_checked
         if budget <= 0:
             # out of checks: the spread-out top-k over the verified grasps (those that passed in earlier
             # rounds may have dropped out of the last selection)

@@ -161,8 +161,38 @@ class PlanResult:
                 row += f"  {q[0]:+7.3f} {q[1]:+7.3f} {q[2]:+7.3f}"
             lines.append(row)
         if not len(self):
-            lines.append("(no grasp passed the filters)")
+            lines.append(f"({self.why_empty()})")
         return "\n".join(lines)
+
+    def why_empty(self) -> str | None:
+        """Why no grasp was returned, from the counts in ``info``; ``None`` when there are grasps.
+
+        Names what rejected the checked grasps (collision with the observed scene, reach, an empty
+        closing region) and how many network grasps were never checked because the lazy filters' budget
+        (``PlannerConfig.max_filter_checks_empty``) ran out.
+        """
+        if len(self):
+            return None
+        info = self.info
+        n = int(info.get("n_candidates", 0))
+        if n == 0:
+            return "the network proposed no grasp"
+        checked = int(info.get("n_checked", 0))
+        if checked == 0:
+            return f"no grasp passed the filters: none of the {n} network grasps passed the score thresholds"
+        causes = [f"{int(info[key])} {what}" for key, what in (
+            ("n_collisions", "collide with the observed scene"),
+            ("n_unreachable", "are out of the arm's reach"),
+            ("n_empty", "would close on nothing"),
+        ) if int(info.get(key, 0))]
+        text = f"no grasp passed the filters: of the {checked} best of {n} network grasps, " + (
+            ", ".join(causes) or "none passed")
+        if checked < n:
+            text += f"; {n - checked} were not checked (PlannerConfig.max_filter_checks_empty)"
+        if int(info.get("n_collisions", 0)) == checked:
+            text += ("; when every grasp collides, the object may lie where a parallel gripper cannot take "
+                     "it from the table (flat on a large face, upside down)")
+        return text
 
 
 def _jsonable(info: Mapping[str, Any]) -> dict[str, Any]:

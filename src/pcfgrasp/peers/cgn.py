@@ -281,9 +281,9 @@ class CGNPlanner:
             :class:`~pcfgrasp.inference.planner.GraspPlanner` (default:
             ``PlannerConfig(score_filter=False)``).
             Used: ``preprocess.z_range`` (scene back-projection), ``max_grasps``, the selection, opening,
-            score-filter, collision, closing and reachability fields, ``threads``, ``max_filter_checks`` and
-            ``seed``. Not used: the other ``preprocess`` fields (the network samples its own points) and
-            ``precision`` (the port runs in fp32).
+            score-filter, collision, closing and reachability fields, ``threads``, ``max_filter_checks``,
+            ``max_filter_checks_empty`` and ``seed``. Not used: the other ``preprocess``
+            fields (the network samples its own points) and ``precision`` (the port runs in fp32).
         device: torch device of the network (default CPU; only CPU has been tried).
         n_points: scene points fed to the network (>= ``n_grasp_points``).
         n_grasp_points: grasp points sampled from them (one grasp each).
