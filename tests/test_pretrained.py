@@ -11,8 +11,8 @@ from pcfgrasp.models import read_config
 from pcfgrasp.models.pretrained import weights_dir
 
 SHIPPED = {"default": "pcf", "compact_pointnet": "pointnet", "compact_on_completion": "on_completion",
-           "v2ft": "pcf", "round3": "pcf", "round3_pointnet": "pointnet", "v2b": "pcf",
-           "v2b_pointnet": "pointnet"}
+           "v2ft": "pcf", "round3": "pcf", "round3_pointnet": "pointnet", "v2c": "pcf",
+           "v2c_pointnet": "pointnet"}
 
 
 @pytest.fixture(autouse=True)
