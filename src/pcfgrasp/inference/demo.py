@@ -30,6 +30,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -38,6 +39,9 @@ from pcfgrasp.inference.config import PlannerConfig
 from pcfgrasp.inference.planner import UNTRAINED_NOTE, load_planner
 from pcfgrasp.inference.result import PlanResult
 from pcfgrasp.observation import Observation
+
+if TYPE_CHECKING:
+    import trimesh
 
 __all__ = [
     "DemoReport", "DemoScene", "SurveyRow", "demo_scene", "robot_pose_opposite_camera", "run_demo",
@@ -60,7 +64,7 @@ class DemoScene:
         object_name: the object's name.
         view_index: the rendered view.
         n_visible: object pixels with valid depth.
-        object_mesh: the object where it rests, world frame (a ``trimesh.Trimesh``; table top z = 0).
+        object_mesh: the object where it rests, world frame (table top z = 0).
     """
 
     observation: Observation
@@ -69,7 +73,7 @@ class DemoScene:
     object_name: str
     view_index: int
     n_visible: int
-    object_mesh: object = None
+    object_mesh: trimesh.Trimesh | None = None
 
 
 @dataclass
@@ -324,7 +328,7 @@ def survey_demo(
         raise ValueError(f"categories: unknown {unknown} (known: {', '.join(CATEGORIES)})")
     check_int(seeds, "seeds", 1)
     check_int(label_candidates, "label_candidates", 1)
-    planner = load_planner(weights, checkpoint, False, PlannerConfig() if config is None else config, device)
+    planner = load_planner(weights, checkpoint, False, config, device)
     label_cfg = ContextLabelConfig(n_candidates=int(label_candidates))
     rows: list[SurveyRow] = []
     jobs = [(c, s) for c in cats for s in range(int(seeds))]
