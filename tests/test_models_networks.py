@@ -446,3 +446,59 @@ def test_max_pool_of_nonnegative_bf16_is_exact() -> None:
     out = pointnet2.max_pool(xf, 2, nonnegative=True)
     out.sum().backward()
     assert torch.equal(out.detach(), xf.detach().amax(2)) and xf.grad is not None
+
+
+@pytest.mark.parametrize("variant", ("pcf", "pointnet"))
+def test_local_width_head_replaces_the_best_scored_widths(variant: str, tmp_path) -> None:
+    from pcfgrasp.models import load_model, save_model
+    from pcfgrasp.models.grasp_net import LocalWidthHead
+    from pcfgrasp.ops.grasp_frame import GRID_CELLS, grasp_frame_occupancy
+
+    torch.manual_seed(1)
+    config = GraspNetConfig.compact(variant, width_head="local", local_width_points=100)
+    net = build_model(config).eval()
+    _randomise_bn(net, seed=3)
+    assert isinstance(net.local_width, LocalWidthHead)
+    clouds = 2 if variant == "pcf" else 1
+    assert net.local_width.hidden1.in_sizes == (clouds * GRID_CELLS,)
+    x = _view(1, 1024, seed=2)
+    with torch.no_grad():
+        out = net(x)
+        plain = net.heads(net.backbone(*net.point_features(x, net.complete(x))))
+        best = out.score_logits.topk(100, dim=1).indices[0]
+        rest = torch.ones(1024, dtype=torch.bool)
+        rest[best] = False
+        # the other points keep the features head's logits; the best 100 get the local head's, computed
+        # from the grid counts of the input (and completion) points in their own predicted frames
+        torch.testing.assert_close(out.width_logits[0, rest], plain[3][0, rest])
+        pts = [x] if variant == "pointnet" else [x, out.completion]
+        counts = [grasp_frame_occupancy(out.points[:, best], out.baseline[:, best], out.approach[:, best], c)
+                  for c in pts]
+        expected = net.local_width.classify(torch.log1p(torch.cat(counts, dim=-1)))
+        torch.testing.assert_close(out.width_logits[0, best], expected[0])
+        assert not torch.allclose(out.width_logits[0, best], plain[3][0, best])
+        # the decoded widths follow the logits
+        assert torch.equal(out.width_bin, out.width_logits.argmax(-1))
+        # 0 = every point; training mode always covers every point
+        every = copy.deepcopy(net)
+        every.config = GraspNetConfig.compact(variant, width_head="local", local_width_points=0)
+        all_out = every(x)
+        torch.testing.assert_close(all_out.width_logits[0, best], out.width_logits[0, best])
+    # saved and loaded with its config: the same outputs
+    loaded = load_model(save_model(net, tmp_path / "net")).eval()
+    assert loaded.config.width_head == "local" and loaded.config.local_width_points == 100
+    with torch.no_grad():
+        torch.testing.assert_close(loaded(x).width_logits, out.width_logits)
+    # the folded fast path computes the same head (on the same grid; the grid itself is piecewise
+    # constant in the directions, so 1e-7 changes in them may move a point across a cell edge)
+    fast = prepare_for_inference(net)
+    grid = torch.log1p(torch.rand(5, clouds * GRID_CELLS) * 3)
+    with torch.no_grad():
+        torch.testing.assert_close(fast.local_width.classify(grid), net.local_width.classify(grid),
+                                   rtol=1e-4, atol=1e-5)
+    with pytest.raises(ValueError, match="width_head"):
+        GraspNetConfig.compact(variant, width_head="geometric")
+    with pytest.raises(ValueError, match="local_width_points"):
+        GraspNetConfig.compact(variant, local_width_points=-1)
+    with pytest.raises(ValueError, match="clouds"):
+        LocalWidthHead(0)

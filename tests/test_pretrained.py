@@ -31,16 +31,20 @@ def test_shipped_files_fit_the_budget():
 
 
 @pytest.mark.parametrize("new, old", [("default", "round3"), ("compact_pointnet", "round3_pointnet")])
-def test_width_refits_change_only_the_width_head(new, old):
+def test_width_refits_change_only_the_width_heads(new, old):
     """``default`` and ``compact_pointnet`` are the round-3 networks with their width heads refitted on
-    data v2 (model card): every other tensor is the same."""
+    data v2 and a local width head added (model card): every other tensor is the same."""
     from safetensors.numpy import load_file
 
     a = load_file(weights_dir() / f"{new}_grasp.safetensors")
     b = load_file(weights_dir() / f"{old}_grasp.safetensors")
-    assert a.keys() == b.keys()
-    changed = {k for k in a if not np.array_equal(a[k], b[k])}
+    assert set(b) <= set(a)
+    added = set(a) - set(b)
+    assert added and all(k.startswith("local_width.") for k in added)
+    changed = {k for k in b if not np.array_equal(a[k], b[k])}
     assert changed and all(k.startswith("heads.width.") for k in changed)
+    cfg = read_config(weights_dir() / f"{new}_grasp.safetensors")
+    assert cfg.width_head == "local" and cfg.local_width_points == 512
 
 
 @pytest.mark.parametrize("name", list(SHIPPED))

@@ -71,6 +71,37 @@ def test_refit_changes_only_the_width_head_and_fits_its_rows(data, net) -> None:
         refit_width_head(torch.nn.Linear(2, 2), data)
 
 
+@pytest.mark.parametrize("variant", ("pointnet", "pcf"))
+def test_local_head_is_fitted_on_grid_counts_and_nothing_else_moves(data, variant) -> None:
+    torch.manual_seed(0)
+    model = build_model(tiny_grasp(variant)).eval()
+    rows = width_features(model, data, "val", stride=1, points_per_view=10_000, label_radius=0.005,
+                          local=True)
+    clouds = 2 if variant == "pcf" else 1
+    assert rows.feats.shape == (len(rows.bins), clouds * 96) and len(rows.bins) > 0
+    assert torch.all(rows.feats >= 0) and rows.feats.sum() > 0  # log1p of counts
+    config = WidthRefitConfig(train_split="val", val_split="val", train_stride=1, val_stride=1,
+                              points_per_view=10_000, epochs=100, batch_points=256, lr=1e-2, head="local",
+                              local_hidden=32, lr_schedule="cosine")
+    new, report = refit_width_head(model, data, config)
+    assert new.config.width_head == "local" and new.local_width is not None
+    assert model.config.width_head == "features"  # the network given is left as it was
+    assert report["after"]["width_accuracy"] > 0.8
+    old, changed = model.state_dict(), new.state_dict()
+    assert all(torch.equal(v, changed[k]) for k, v in old.items())
+    assert {k for k in changed if k not in old} == {k for k in changed if k.startswith("local_width.")}
+    # the evaluation runs the local head inside the network and sees the same accuracy
+    res = evaluate_grasp_network(new, data, EvalConfig(split="val", table_free=False, label_radius=0.005))
+    after = report["after"]["width_accuracy"]
+    assert res["groups"]["all"]["width_accuracy"] == pytest.approx(after, abs=1e-6)
+    with pytest.raises(ValueError, match="head"):
+        WidthRefitConfig(head="geometric")
+    with pytest.raises(ValueError, match="local_hidden"):
+        WidthRefitConfig(local_hidden=0)
+    with pytest.raises(ValueError, match="lr_schedule"):
+        WidthRefitConfig(lr_schedule="step")
+
+
 def test_cli_writes_an_exportable_checkpoint_and_a_report(data, net, tmp_path, capsys) -> None:
     ckpt = save_model(net, tmp_path / "ckpt")
     out = tmp_path / "refit"
@@ -86,3 +117,9 @@ def test_cli_writes_an_exportable_checkpoint_and_a_report(data, net, tmp_path, c
                  "--no-progress"]) == 0
     assert main(["train", "refit-width", str(ckpt), "--data", str(tmp_path / "none"), "--out", str(out)]) == 2
     assert "split" in capsys.readouterr().err
+    local = tmp_path / "local"
+    assert main(["train", "refit-width", str(ckpt), "--data", str(data), "--out", str(local), "--epochs", "1",
+                 "--head", "local", "--local-hidden", "8", "--train-stride", "1", "--val-stride", "1",
+                 "--no-progress"]) == 0
+    assert "local width head" in capsys.readouterr().out
+    assert load_model(local).config.width_head == "local"

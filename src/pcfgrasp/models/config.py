@@ -38,6 +38,8 @@ DEFAULT_SIZE: str = "compact"
 SUPPORT_ORDERS: tuple[str, ...] = ("completion_first", "original_first")
 #: Farthest point sampling implementations of :func:`pcfgrasp.ops.farthest_point_sample`.
 FPS_MODES: tuple[str, ...] = ("exact", "fast")
+#: Sources of the width-bin logits (:attr:`GraspNetConfig.width_head`).
+WIDTH_HEADS: tuple[str, ...] = ("features", "local")
 
 T = TypeVar("T")
 
@@ -332,6 +334,17 @@ class GraspNetConfig(_Serialisable):
             bug we do not copy (METHOD.md section 5).
         score_dropout: drop probability in the score head (keep 0.5 -> p = 0.5).
         width_dropout: drop probability in the width head (Contact-GraspNet has none: 0).
+        width_head: where the width-bin logits come from: ``"features"`` (the paper's and
+            Contact-GraspNet's head on the per-point features) or ``"local"`` (beyond the paper:
+            :class:`~pcfgrasp.models.grasp_net.LocalWidthHead`, an MLP over the counts of the observed and
+            completion points in a grid in each grasp's own frame,
+            :func:`pcfgrasp.ops.grasp_frame.grasp_frame_occupancy`; why: ``docs/measurements.md``,
+            section "Width head"). The ``"features"`` head is kept either way.
+        local_width_hidden: hidden width of the two layers of the ``"local"`` width head.
+        local_width_points: in eval mode the ``"local"`` head predicts the widths of this many
+            highest-scored points (the grasps a planner tries) and the ``"features"`` head those of the
+            rest, because the grid costs a pass over every (grasp, point) pair; 0 = every point (as in
+            training mode, where it always covers every point).
         fps_mode: ``"exact"`` or ``"fast"`` farthest point sampling in SA2 / SA3.
         pregroup: run each grouped MLP's first layer before grouping (``W(p_j - p_i) = Wp_j - Wp_i``): the
             same function, less work; :func:`pcfgrasp.models.fast.prepare_for_inference` always turns it
@@ -356,6 +369,9 @@ class GraspNetConfig(_Serialisable):
     direction_dropout: float = 0.3
     score_dropout: float = 0.5
     width_dropout: float = 0.0
+    width_head: str = "features"
+    local_width_hidden: int = 256
+    local_width_points: int = 512
     fps_mode: str = "exact"
     pregroup: bool = True
     completion_checkpoint: str | None = None
@@ -381,6 +397,9 @@ class GraspNetConfig(_Serialisable):
         check_int(self.head_width, "head_width")
         for name in ("direction_dropout", "score_dropout", "width_dropout"):
             _set(self, name, _prob(getattr(self, name), name))
+        check_choice(self.width_head, "width_head", WIDTH_HEADS)
+        check_int(self.local_width_hidden, "local_width_hidden")
+        check_int(self.local_width_points, "local_width_points", minimum=0)
         check_choice(self.fps_mode, "fps_mode", FPS_MODES)
         if not isinstance(self.pregroup, bool):
             raise ValueError(f"pregroup: expected a bool, got {self.pregroup!r}")

@@ -17,7 +17,9 @@ Pipeline (METHOD.md 1.4-1.7), channels-last, batch ``B``, ``N`` = 1024 input poi
    giving a 128-d feature per grasp point (Contact-GraspNet's segmentation network).
 4. ``heads``: four per-point heads, each Linear 128 -> 128 + BatchNorm + ReLU (+ Dropout) -> Linear:
    baseline (3, L2-normalised), approach (3, Gram-Schmidt against the baseline), score (1 logit),
-   width (10 bin logits).
+   width (10 bin logits). With ``config.width_head == "local"`` (beyond the paper) the width logits of
+   the best-scored points come from :class:`LocalWidthHead` instead: an MLP over the counts of the
+   observed and completion points in a grid in each grasp's frame (baseline, approach, contact).
 5. decoding: each grasp point ``c`` with baseline ``b``, approach ``a`` and the value ``w`` of the
    argmax width bin gives the gripper pose (:func:`pcfgrasp.geometry.grasp_poses`) and the commanded
    opening ``min(w + 0.005, 0.08)``.
@@ -47,8 +49,9 @@ from pcfgrasp.models.pointnet2 import (
     SetAbstractionMSG,
     _check_points,
 )
+from pcfgrasp.ops.grasp_frame import GRID_CELLS, grasp_frame_occupancy
 
-__all__ = ["STAGES", "GraspHeads", "GraspNet", "GraspNetOutput", "decode_grasps"]
+__all__ = ["STAGES", "GraspHeads", "GraspNet", "GraspNetOutput", "LocalWidthHead", "decode_grasps"]
 
 #: The named stages of :meth:`GraspNet.forward`, in order (reported to its ``stage_hook``).
 STAGES: tuple[str, ...] = ("completion", "first_layer", "backbone", "heads", "decode")
@@ -167,6 +170,57 @@ class GraspHeads(nn.Module):
         return b, a, score, width
 
 
+class LocalWidthHead(nn.Module):
+    """Width-bin logits from the points around each grasp, counted in the grasp's own frame.
+
+    Beyond the paper (whose width head reads only the per-point features): for every grasp, the counts
+    of each cloud's points in a grid laid out along its closing axis, across it and along its approach
+    (:func:`pcfgrasp.ops.grasp_frame.grasp_frame_occupancy`), ``log1p``-compressed, go through
+    Linear + BatchNorm + ReLU twice and a last Linear to 10 bin logits. The counts are not
+    differentiable: the head learns from them, the direction heads get no gradient through it.
+
+    Args:
+        clouds: how many clouds are counted (2: observed and completion points; 1: observed only, for
+            the ``pointnet`` variant).
+        hidden: width of the two hidden layers.
+
+    :meth:`forward` maps contacts, baselines and approaches ``(B, K, 3)`` and ``clouds`` ``(B, M_i, 3)``
+    (one frame, metres) to ``(B, K, 10)`` width-bin logits.
+    """
+
+    def __init__(self, clouds: int, hidden: int = 256) -> None:
+        super().__init__()
+        if isinstance(clouds, bool) or not isinstance(clouds, int) or clouds < 1:
+            raise ValueError(f"clouds: expected a positive number of clouds, got {clouds!r}")
+        self.clouds = clouds
+        self.hidden1 = PointConv(clouds * GRID_CELLS, hidden)
+        self.hidden2 = PointConv(hidden, hidden)
+        self.out = PointConv(hidden, NUM_WIDTH_BINS, bn=False, relu=False)
+
+    @staticmethod
+    def grid_counts(
+        contacts: torch.Tensor, baseline: torch.Tensor, approach: torch.Tensor, clouds: list[torch.Tensor]
+    ) -> torch.Tensor:
+        """The head's input: ``log1p`` of every cloud's grid counts, concatenated, ``(B, K, clouds * 96)``."""
+        counts = [grasp_frame_occupancy(contacts, baseline, approach, c) for c in clouds]
+        return torch.log1p(torch.cat(counts, dim=-1))
+
+    def classify(self, grid: torch.Tensor) -> torch.Tensor:
+        """Width-bin logits ``(..., 10)`` from :meth:`grid_counts` rows ``(..., clouds * 96)``."""
+        return self.out(self.hidden2(self.hidden1(grid)))
+
+    def forward(
+        self,
+        contacts: torch.Tensor,
+        baseline: torch.Tensor,
+        approach: torch.Tensor,
+        clouds: list[torch.Tensor],
+    ) -> torch.Tensor:
+        if len(clouds) != self.clouds:
+            raise ValueError(f"clouds: expected {self.clouds} point clouds, got {len(clouds)}")
+        return self.classify(self.grid_counts(contacts, baseline, approach, clouds)).float()
+
+
 class GraspNet(nn.Module):
     """The grasp network of one variant (see the module docstring).
 
@@ -217,6 +271,9 @@ class GraspNet(nn.Module):
         self.fp1 = FeaturePropagation((self.fp2.out_channels, c0), config.fp1)
         self.heads = GraspHeads(self.fp1.out_channels, config.head_width, config.direction_dropout,
                                 config.score_dropout, config.width_dropout)
+        self.local_width: LocalWidthHead | None = None
+        if config.width_head == "local":
+            self.local_width = LocalWidthHead(2 if config.uses_completion else 1, config.local_width_hidden)
 
     # ------------------------------------------------------------------------------- freezing
 
@@ -297,8 +354,11 @@ class GraspNet(nn.Module):
         feats = self.backbone(xyz0, feats0)
         hook("backbone")
         baseline, approach, score_logits, width_logits = self.heads(feats)
-        hook("heads")
         xyz0 = xyz0.float()
+        if self.local_width is not None:
+            width_logits = self.local_widths(points, completion, xyz0, baseline, approach, score_logits,
+                                             width_logits)
+        hook("heads")
         poses, width_bin, width, opening = decode_grasps(xyz0, baseline, approach, width_logits)
         hook("decode")
         return GraspNetOutput(
@@ -314,6 +374,39 @@ class GraspNet(nn.Module):
             opening=opening,
             poses=poses,
         )
+
+    def local_widths(
+        self,
+        points: torch.Tensor,
+        completion: torch.Tensor | None,
+        xyz0: torch.Tensor,
+        baseline: torch.Tensor,
+        approach: torch.Tensor,
+        score_logits: torch.Tensor,
+        width_logits: torch.Tensor,
+    ) -> torch.Tensor:
+        """Width logits ``(B, N0, 10)`` with those of the best-scored points from :attr:`local_width`.
+
+        Args:
+            points: (B, N, 3) the input points; completion: (B, M, 3) or None (``pointnet``).
+            xyz0: (B, N0, 3) the grasp points; baseline, approach: (B, N0, 3) their predicted directions.
+            score_logits: (B, N0) which points count as best (``config.local_width_points`` of them in
+                eval mode; every point in training mode or when that number is 0).
+            width_logits: (B, N0, 10) the ``"features"`` head's logits, kept for the other points.
+        """
+        assert self.local_width is not None
+        clouds = [points.float()] if completion is None else [points.float(), completion.float()]
+        n0 = xyz0.shape[1]
+        k = self.config.local_width_points
+        if self.training or k == 0 or k >= n0:
+            return self.local_width(xyz0, baseline.detach(), approach.detach(), clouds)
+        idx = score_logits.topk(k, dim=1).indices
+
+        def take(x: torch.Tensor) -> torch.Tensor:
+            return torch.gather(x, 1, idx[..., None].expand(-1, -1, x.shape[-1]))
+
+        best = self.local_width(take(xyz0), take(baseline), take(approach), clouds)
+        return width_logits.scatter(1, idx[..., None].expand(-1, -1, NUM_WIDTH_BINS), best)
 
     @torch.inference_mode()
     def predict(self, points: torch.Tensor, bf16: bool = False) -> GraspNetOutput:

@@ -12,6 +12,8 @@ int64. Every function validates its arguments and raises :class:`ValueError` nam
 - :func:`three_nn_interpolate`: PointNet++ feature propagation (inverse-distance weights).
 - :func:`chamfer_distance`: CD-L1 (PCN) / CD-L2, differentiable.
 - :func:`pairwise_sqdist`, :func:`nearest_neighbors`: the exact distance kernel and NN indices.
+- :func:`grasp_frame_occupancy`: ``(B, N)`` grasps x ``(B, M, 3)`` points -> ``(B, N, 96)`` point counts in
+  a grid in each grasp's frame (the local width head's input).
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from __future__ import annotations
 from pcfgrasp.ops.ball_query import ball_query, ball_query_multi
 from pcfgrasp.ops.chamfer import chamfer_distance, nearest_neighbors
 from pcfgrasp.ops.fps import farthest_point_sample, kdline_height
+from pcfgrasp.ops.grasp_frame import grasp_frame_occupancy
 from pcfgrasp.ops.group import group
 from pcfgrasp.ops.interpolate import three_nn_interpolate
 from pcfgrasp.ops.knn import knn, pairwise_sqdist
@@ -28,6 +31,7 @@ __all__ = [
     "ball_query_multi",
     "chamfer_distance",
     "farthest_point_sample",
+    "grasp_frame_occupancy",
     "group",
     "kdline_height",
     "knn",

@@ -161,7 +161,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Refit the width head of a trained grasp network on its own frozen per-point features "
         "(pcfgrasp.training.refit); every other weight stays the same. OUT becomes a checkpoint directory "
         "(model.safetensors + config.json: `pcfgrasp train evaluate OUT`, `pcfgrasp train export OUT NAME`) "
-        "with OUT/refit.json (width accuracy before / after).",
+        "with OUT/refit.json (width accuracy before / after). --head local instead fits a new local width "
+        "head on the grid counts of the points around each grasp (pcfgrasp.models.grasp_net.LocalWidthHead).",
     )
     r.add_argument("weights", metavar="WEIGHTS", help="shipped weights name, run directory or checkpoint")
     r.add_argument("--data", metavar="DIR", required=True, help="data directory with train/ and val/ shards")
@@ -169,6 +170,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     r.add_argument("--loss", choices=("ce", "bce"), default="ce", help="softmax CE (default) or the "
                    "training loss's bin-weighted BCE")
     r.add_argument("--epochs", type=int, default=6)
+    r.add_argument("--head", choices=("features", "local"), default="features",
+                   help="refit the network's own width head (default) or fit a local width head")
+    r.add_argument("--local-hidden", type=int, default=256, metavar="N", help="hidden width of a local head")
+    r.add_argument("--lr", type=float, default=1e-3, help="AdamW learning rate")
+    r.add_argument("--lr-schedule", choices=("constant", "cosine"), default="constant",
+                   help="keep the rate (default) or decay it to 0 over the epochs")
     r.add_argument("--train-stride", type=int, default=12, metavar="N", help="every N-th training view")
     r.add_argument("--val-stride", type=int, default=4, metavar="N", help="every N-th validation view")
     r.add_argument("--points-per-view", type=int, default=200, metavar="N")
@@ -326,6 +333,10 @@ def _refit_width(args: argparse.Namespace) -> int:
         val_stride=args.val_stride,
         points_per_view=args.points_per_view,
         label_radius=args.label_radius,
+        head=args.head,
+        local_hidden=args.local_hidden,
+        lr=args.lr,
+        lr_schedule=args.lr_schedule,
     )
     net = _load_plain_grasp_network(args.weights, args.completion_checkpoint)
     new, report = refit_width_head(net, args.data, config, progress=not args.no_progress)
@@ -335,9 +346,10 @@ def _refit_width(args: argparse.Namespace) -> int:
     (out / "refit.json").write_text(json.dumps(report, indent=1) + "\n")
     b, a = report["before"], report["after"]
     print(
-        f"width head of {args.weights}: val accuracy {b['width_accuracy']:.3f} -> {a['width_accuracy']:.3f}, "
-        f"error {b['width_mae_mm']:.1f} -> {a['width_mae_mm']:.1f} mm ({report['train_points']} training "
-        f"points of {report['train_views']} views); wrote the checkpoint {out} and {out / 'refit.json'}"
+        f"{args.head} width head of {args.weights}: val accuracy {b['width_accuracy']:.3f} -> "
+        f"{a['width_accuracy']:.3f}, error {b['width_mae_mm']:.1f} -> {a['width_mae_mm']:.1f} mm "
+        f"({report['train_points']} training points of {report['train_views']} views); wrote the checkpoint "
+        f"{out} and {out / 'refit.json'}"
     )
     return 0
 

@@ -1,4 +1,4 @@
-"""Refit the width head of a trained grasp network on its own frozen per-point features.
+"""Refit the width head of a trained grasp network on its own frozen per-point features, or fit a local one.
 
 The width head (:class:`pcfgrasp.models.grasp_net.GraspHeads`, ``width``: one hidden point-wise layer and a
 10-bin output) reads the per-point features of the backbone. Training the whole network is hours per epoch
@@ -15,6 +15,12 @@ the 10 bins, what argmax accuracy asks for) or ``bce`` (the training loss: Conta
 sigmoid BCE, :func:`pcfgrasp.training.losses.width_loss`). Beyond the paper: the paper trains the width
 head only jointly with the rest of the network.
 
+With ``head="local"`` the rows are instead the grid counts of the observed and completion points in each
+positive point's predicted grasp frame (:class:`pcfgrasp.models.grasp_net.LocalWidthHead`, beyond the
+paper), and a new :class:`~pcfgrasp.models.grasp_net.LocalWidthHead` is trained on them; the returned
+network's config has ``width_head="local"`` and every other weight unchanged (the ``"features"`` head
+included).
+
 Frames and units: features are per network point; widths in metres; accuracy as in
 :func:`pcfgrasp.training.metrics.width_bin_counts`.
 """
@@ -22,6 +28,7 @@ Frames and units: features are per network point; widths in metres; accuracy as 
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -33,6 +40,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from pcfgrasp.geometry import WIDTH_BIN_VALUES, WIDTH_BIN_WEIGHTS
+from pcfgrasp.models.grasp_net import GraspNet, LocalWidthHead
 from pcfgrasp.training.dataset import TrainingSamples, ViewDataset, collate_views
 from pcfgrasp.training.evaluate import strided_view_indices
 from pcfgrasp.training.labels import DEFAULT_LABEL_RADIUS, expand_contact_pairs, point_labels
@@ -40,6 +48,7 @@ from pcfgrasp.training.labels import DEFAULT_LABEL_RADIUS, expand_contact_pairs,
 __all__ = ["WidthFeatures", "WidthRefitConfig", "refit_width_head", "width_features"]
 
 WIDTH_REFIT_LOSSES: tuple[str, ...] = ("ce", "bce")
+WIDTH_REFIT_HEADS: tuple[str, ...] = ("features", "local")
 
 
 @dataclass(frozen=True)
@@ -56,8 +65,12 @@ class WidthRefitConfig:
         epochs: passes over the collected rows.
         batch_points: rows per optimiser step.
         lr, weight_decay: AdamW.
+        lr_schedule: ``"constant"`` (``lr`` throughout) or ``"cosine"`` (from ``lr`` to 0 over all steps).
         seed: seeds the point subsets, the row order and nothing else.
         batch_views: views per forward pass while collecting features.
+        head: ``"features"`` (refit the network's own width head on its per-point features) or
+            ``"local"`` (fit a :class:`~pcfgrasp.models.grasp_net.LocalWidthHead` on grid counts).
+        local_hidden: hidden width of the ``"local"`` head.
     """
 
     # data
@@ -72,16 +85,21 @@ class WidthRefitConfig:
     epochs: int = 6
     batch_points: int = 4096
     lr: float = 1e-3
+    lr_schedule: str = "constant"
     weight_decay: float = 5e-4
     seed: int = 0
     # collection
     batch_views: int = 8
+    # which head
+    head: str = "features"
+    local_hidden: int = 256
 
     def __post_init__(self) -> None:
         for name in ("train_split", "val_split"):
             if not isinstance(getattr(self, name), str) or not getattr(self, name):
                 raise ValueError(f"{name}: expected a split name, got {getattr(self, name)!r}")
-        counts = ("train_stride", "val_stride", "points_per_view", "epochs", "batch_points", "batch_views")
+        counts = ("train_stride", "val_stride", "points_per_view", "epochs", "batch_points", "batch_views",
+                  "local_hidden")
         for name in counts:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
@@ -92,13 +110,18 @@ class WidthRefitConfig:
                 raise ValueError(f"{name}: expected a positive number, got {v!r}")
         if not (isinstance(self.weight_decay, int | float) and 0 <= self.weight_decay < math.inf):
             raise ValueError(f"weight_decay: expected a number >= 0, got {self.weight_decay!r}")
+        if self.lr_schedule not in ("constant", "cosine"):
+            raise ValueError(f"lr_schedule: expected 'constant' or 'cosine', got {self.lr_schedule!r}")
+        if self.head not in WIDTH_REFIT_HEADS:
+            raise ValueError(f"head: expected one of {WIDTH_REFIT_HEADS}, got {self.head!r}")
         if self.loss not in WIDTH_REFIT_LOSSES:
             raise ValueError(f"loss: expected one of {WIDTH_REFIT_LOSSES}, got {self.loss!r}")
 
 
 @dataclass
 class WidthFeatures:
-    """Rows of positive network points: ``feats`` (R, C) float32 backbone features, ``bins`` (R,) int64
+    """Rows of positive network points: ``feats`` (R, C) float32 backbone features (or, collected with
+    ``local=True``, :meth:`~pcfgrasp.models.grasp_net.LocalWidthHead.grid_counts` rows), ``bins`` (R,) int64
     label width bins, ``widths`` (R,) float32 label widths in metres, ``views`` the views they came from."""
 
     feats: torch.Tensor
@@ -127,6 +150,7 @@ def width_features(
     seed: int = 0,
     batch_views: int = 8,
     progress: bool = False,
+    local: bool = False,
 ) -> WidthFeatures:
     """Run the frozen network over every ``stride``-th view of ``split`` and keep positive points' features.
 
@@ -139,6 +163,8 @@ def width_features(
         seed: seeds the subsets.
         batch_views: views per forward pass.
         progress: show a progress bar.
+        local: keep the grid counts of the observed (and completion) points in each point's predicted
+            grasp frame instead of its backbone features.
 
     Returns:
         :class:`WidthFeatures` (on the CPU).
@@ -164,8 +190,12 @@ def width_features(
             chunk = indices[k : k + batch_views]
             batch = collate_views([samples[i] for i in chunk]).to(device)
             points = batch.points.float()
-            xyz0, f0 = model.point_features(points, model.complete(points))
+            completion = model.complete(points)
+            xyz0, f0 = model.point_features(points, completion)
             f = model.backbone(xyz0, f0).float()
+            if local:
+                baseline, approach, _, _ = model.heads(f)
+                clouds = [points] if completion is None else [points, completion]
             contacts = expand_contact_pairs(batch.contact_pairs.float(), batch.approach.float(), batch.valid)
             labels = point_labels(xyz0.float(), contacts, label_radius)
             for b in range(points.shape[0]):
@@ -173,7 +203,14 @@ def width_features(
                 if len(pos) > points_per_view:
                     pos = np.sort(rng.choice(pos, points_per_view, replace=False))
                 idx = torch.as_tensor(pos, dtype=torch.long, device=f.device)
-                feats.append(f[b, idx].cpu())
+                if local:
+                    grid = LocalWidthHead.grid_counts(
+                        xyz0[b : b + 1, idx].float(), baseline[b : b + 1, idx], approach[b : b + 1, idx],
+                        [c[b : b + 1] for c in clouds],
+                    )
+                    feats.append(grid[0].cpu())
+                else:
+                    feats.append(f[b, idx].cpu())
                 bins.append(labels.width_bin[b, idx].cpu())
                 widths.append(labels.width[b, idx].float().cpu())
             if bar is not None:
@@ -187,8 +224,36 @@ def width_features(
     return WidthFeatures(torch.cat(feats), torch.cat(bins), torch.cat(widths), len(indices))
 
 
+class _Classify(nn.Module):
+    """A local width head as a module on grid-count rows (what the refit loop trains)."""
+
+    def __init__(self, head: LocalWidthHead) -> None:
+        super().__init__()
+        self.head = head
+
+    def forward(self, grid: torch.Tensor) -> torch.Tensor:
+        return self.head.classify(grid)
+
+
+def _with_local_head(model: nn.Module, hidden: int) -> GraspNet:
+    """A CPU copy of ``model`` whose config asks for a new (untrained) local width head."""
+    config = dataclasses.replace(model.config, width_head="local", local_width_hidden=hidden)
+    completion = copy.deepcopy(model.completion) if model.completion is not None else None
+    net = GraspNet(config, completion=completion)
+    missing, unexpected = net.load_state_dict(
+        {k: v for k, v in model.state_dict().items() if not k.startswith("local_width.")}, strict=False
+    )
+    if unexpected or any(not k.startswith("local_width.") for k in missing):
+        raise ValueError(f"model: its weights do not fit a {config.variant!r} network "
+                         f"(unexpected {unexpected[:3]}, missing {missing[:3]})")
+    return net.cpu().eval()
+
+
 @torch.no_grad()
-def _head_metrics(head: nn.Module, rows: WidthFeatures) -> dict[str, Any]:
+def _head_metrics(head: nn.Module | None, rows: WidthFeatures) -> dict[str, Any]:
+    """Accuracy of ``head`` on ``rows`` (``None``: nothing to measure yet, a new local head)."""
+    if head is None:
+        return {"width_accuracy": math.nan, "width_mae_mm": math.nan, "points": float(len(rows.bins))}
     if len(rows.bins) == 0:
         return {"width_accuracy": math.nan, "width_mae_mm": math.nan, "points": 0.0}
     was = head.training
@@ -227,7 +292,9 @@ def refit_width_head(
     if not isinstance(config, WidthRefitConfig):
         raise ValueError(f"config: expected a WidthRefitConfig, got {type(config).__name__}")
     _check_network(model)
-    common = dict(label_radius=config.label_radius, seed=config.seed, batch_views=config.batch_views)
+    local = config.head == "local"
+    common = dict(label_radius=config.label_radius, seed=config.seed, batch_views=config.batch_views,
+                  local=local)
     train_rows = width_features(
         model, data_root, config.train_split, config.train_stride, config.points_per_view, **common,
         progress=progress,
@@ -238,11 +305,19 @@ def refit_width_head(
     )
     if len(train_rows.bins) == 0:
         raise ValueError(f"data_root: the {config.train_split!r} split has no positive point to fit on")
-    net = copy.deepcopy(model).cpu().eval()
-    head = net.heads.width
-    before = _head_metrics(head, val_rows)
+    if local:
+        before = _head_metrics(None, val_rows)
+        net = _with_local_head(model, config.local_hidden)
+        head: nn.Module = _Classify(net.local_width)
+    else:
+        net = copy.deepcopy(model).cpu().eval()
+        head = net.heads.width
+        before = _head_metrics(head, val_rows)
     gen = torch.Generator().manual_seed(config.seed)
     opt = torch.optim.AdamW(head.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    total_steps = config.epochs * math.ceil(len(train_rows.bins) / config.batch_points)
+    sched = (torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=total_steps)
+             if config.lr_schedule == "cosine" else None)
     bin_weights = torch.as_tensor(WIDTH_BIN_WEIGHTS, dtype=torch.float32)
     history = []
     n = len(train_rows.bins)
@@ -261,6 +336,8 @@ def refit_width_head(
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
+            if sched is not None:
+                sched.step()
         m = _head_metrics(head, val_rows)
         m.pop("bins_predicted", None)
         history.append({"epoch": epoch + 1, "loss": float(loss.detach()), **m})
