@@ -26,6 +26,13 @@ def net() -> torch.nn.Module:
     return build_model(tiny_grasp("pointnet")).eval()
 
 
+def _assert_evaluation_agrees(new: torch.nn.Module, data: Path, report: dict) -> None:
+    """``train evaluate``'s width accuracy of the refitted network equals the refit's own val number."""
+    res = evaluate_grasp_network(new, data, EvalConfig(split="val", table_free=False, label_radius=0.005))
+    after = report["after"]["width_accuracy"]
+    assert res["groups"]["all"]["width_accuracy"] == pytest.approx(after, abs=1e-6)
+
+
 def test_features_are_the_heads_input_at_the_positive_points(data, net) -> None:
     rows = width_features(net, data, "val", stride=1, points_per_view=10_000, label_radius=0.005)
     assert rows.views == 4 and len(rows.bins) > 0
@@ -60,9 +67,7 @@ def test_refit_changes_only_the_width_head_and_fits_its_rows(data, net) -> None:
         same = torch.equal(value, changed[key])
         assert same != key.startswith("heads.width."), key  # every width-head tensor moved, nothing else
     # the network given is left as it was; the evaluation sees the new widths
-    res = evaluate_grasp_network(new, data, EvalConfig(split="val", table_free=False, label_radius=0.005))
-    after = report["after"]["width_accuracy"]
-    assert res["groups"]["all"]["width_accuracy"] == pytest.approx(after, abs=1e-6)
+    _assert_evaluation_agrees(new, data, report)
     with pytest.raises(ValueError, match="loss"):
         WidthRefitConfig(loss="mse")
     with pytest.raises(ValueError, match="points_per_view"):
@@ -91,9 +96,7 @@ def test_local_head_is_fitted_on_grid_counts_and_nothing_else_moves(data, varian
     assert all(torch.equal(v, changed[k]) for k, v in old.items())
     assert {k for k in changed if k not in old} == {k for k in changed if k.startswith("local_width.")}
     # the evaluation runs the local head inside the network and sees the same accuracy
-    res = evaluate_grasp_network(new, data, EvalConfig(split="val", table_free=False, label_radius=0.005))
-    after = report["after"]["width_accuracy"]
-    assert res["groups"]["all"]["width_accuracy"] == pytest.approx(after, abs=1e-6)
+    _assert_evaluation_agrees(new, data, report)
     with pytest.raises(ValueError, match="head"):
         WidthRefitConfig(head="geometric")
     with pytest.raises(ValueError, match="local_hidden"):

@@ -49,6 +49,7 @@ __all__ = ["WidthFeatures", "WidthRefitConfig", "refit_width_head", "width_featu
 
 WIDTH_REFIT_LOSSES: tuple[str, ...] = ("ce", "bce")
 WIDTH_REFIT_HEADS: tuple[str, ...] = ("features", "local")
+WIDTH_REFIT_SCHEDULES: tuple[str, ...] = ("constant", "cosine")
 
 
 @dataclass(frozen=True)
@@ -110,8 +111,9 @@ class WidthRefitConfig:
                 raise ValueError(f"{name}: expected a positive number, got {v!r}")
         if not (isinstance(self.weight_decay, int | float) and 0 <= self.weight_decay < math.inf):
             raise ValueError(f"weight_decay: expected a number >= 0, got {self.weight_decay!r}")
-        if self.lr_schedule not in ("constant", "cosine"):
-            raise ValueError(f"lr_schedule: expected 'constant' or 'cosine', got {self.lr_schedule!r}")
+        if self.lr_schedule not in WIDTH_REFIT_SCHEDULES:
+            raise ValueError(f"lr_schedule: expected one of {WIDTH_REFIT_SCHEDULES}, "
+                             f"got {self.lr_schedule!r}")
         if self.head not in WIDTH_REFIT_HEADS:
             raise ValueError(f"head: expected one of {WIDTH_REFIT_HEADS}, got {self.head!r}")
         if self.loss not in WIDTH_REFIT_LOSSES:
