@@ -195,16 +195,19 @@ def test_adds_zero_at_the_labels_and_invariant_to_gripper_symmetry() -> None:
     assert adds_loss(perm, torch.rand(pos.shape), gt, pos) < 1e-6
 
 
-def test_nearest_distance_matches_brute_force() -> None:
+@pytest.mark.parametrize("share", [0.6, 0.15, 0.95])  # sparse labels: the search runs on the valid rows
+def test_nearest_distance_matches_brute_force(share: float) -> None:
     gen = torch.Generator().manual_seed(3)
-    x = torch.randn(2, 40, 15, generator=gen, dtype=torch.float64).float().requires_grad_(True)
-    y = torch.randn(2, 30, 15, generator=gen)
-    y_sym = torch.randn(2, 30, 15, generator=gen)
-    valid = torch.rand(2, 30, generator=gen) > 0.4
+    x = torch.randn(3, 40, 15, generator=gen, dtype=torch.float64).float().requires_grad_(True)
+    y = torch.randn(3, 30, 15, generator=gen)
+    y_sym = torch.randn(3, 30, 15, generator=gen)
+    valid = torch.rand(3, 30, generator=gen) < share
     y_sym[0, 5] = y[0, 5]  # an exact tie between a label and its symmetric twin: the label wins
     x.data[0, 0] = y[0, 5] + 1e-3
     valid[0, 5] = True
+    valid[2] = False  # a sample without labels: any index, finite distances (its loss is masked)
     dist, idx = _nearest_distance(x, y, y_sym, valid)
+    assert torch.isfinite(dist).all() and ((idx >= 0) & (idx < 30)).all()
     for b in range(2):
         for i in range(40):
             best = (math.inf, -1)

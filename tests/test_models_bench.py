@@ -82,7 +82,7 @@ def test_bench_train_prints_samples_per_second(capsys, tmp_path) -> None:
                "--rounds", "2", "--batch-size", "2", "--json", str(out_json)])
     assert rc == 0
     text = capsys.readouterr().out
-    assert "samples/s" in text and "fp32" in text and "against" in text
+    assert "samples/s" in text and f"fp32 of {src}" in text
     rows = json.loads(out_json.read_text())["rows"]
     assert [r["steps"] for r in rows] == [2, 2]
     assert all(r["samples_s"] > 0 for r in rows) and rows[0]["ratio"] == 1.0

@@ -65,6 +65,32 @@ def test_pcf_layer_configuration_matches_bruteforce() -> None:
         np.testing.assert_array_equal(g.numpy(), ref_ball_query(centers.numpy(), points.numpy(), r, k))
 
 
+def test_prefix_search_shrinks_grows_and_falls_back_like_bruteforce(monkeypatch) -> None:
+    """Blocks of centres whose balls fill within a short prefix of the points, then ones that need all of
+    them (sparse balls, too few hits): the CPU prefix search adapts and gives the brute-force result."""
+    import importlib
+
+    bq = importlib.import_module("pcfgrasp.ops.ball_query")
+    calls = {"prefix": 0}
+    real = torch.searchsorted
+
+    def counting(sorted_seq, values, **kw):
+        calls["prefix"] += int(sorted_seq.shape[-1] < 3000)
+        return real(sorted_seq, values, **kw)
+
+    monkeypatch.setattr(bq.torch, "searchsorted", counting)
+    rng = np.random.default_rng(7)
+    dense = rng.random((1, 1500, 3)) * 0.05  # a 5 cm cluster first: balls fill early
+    sparse = rng.random((1, 1500, 3)) * 1.0 + 1.0  # then points 1-2 m away
+    points = torch.from_numpy(np.concatenate([dense, sparse], axis=1).astype(np.float32))
+    centers = torch.cat([points[:, :600], points[:, 1500:2100], points[:, 100:400]], dim=1)
+    radii, nsamples = [0.02, 0.08, 0.3], [16, 32, 64]
+    got = ball_query_multi(centers, points, radii, nsamples)
+    for g, r, k in zip(got, radii, nsamples, strict=True):
+        np.testing.assert_array_equal(g.numpy(), ref_ball_query(centers.numpy(), points.numpy(), r, k))
+    assert calls["prefix"] > 0  # the prefix path ran
+
+
 def test_multi_equals_single_radius_calls() -> None:
     rng = np.random.default_rng(2)
     points = torch.from_numpy(rng.random((2, 500, 3)).astype(np.float32))

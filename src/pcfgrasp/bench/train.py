@@ -12,9 +12,9 @@ slows them alike. Data loading is in the trainer's process (``workers 0``) and t
 in training.
 
 ``--against SRC`` adds the trainer of another pcfgrasp source tree (the ``src`` folder of an older
-checkout, e.g. ``git worktree add /tmp/base <commit>``) as one more variant: its process runs with
-``PYTHONPATH=SRC`` and that tree's own config of the same name, in fp32 (settings it does not know are
-left out).
+checkout, e.g. ``git worktree add /tmp/base <commit>``): each requested variant that is not compiled
+runs once more there, in a process with ``PYTHONPATH=SRC`` and that tree's own config of the same name
+(settings it does not know are left out).
 
 Printed: per variant the warm-up seconds, the samples/s over all rounds and the ratio to the first
 variant. Nothing is asserted. Timings depend on ``--threads`` (default 1: per core).
@@ -85,7 +85,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--variants", default=",".join(VARIANT_NAMES),
                         help=f"comma-separated, first = reference of the ratios ({', '.join(VARIANT_NAMES)})")
     parser.add_argument("--against", metavar="SRC", default=None,
-                        help="also time the trainer of another pcfgrasp source tree (its src/ folder)")
+                        help="also time the eager variants with the trainer of another pcfgrasp source tree "
+                             "(its src/ folder)")
     parser.add_argument("--data", metavar="DIR", default=None,
                         help="data directory with train/ and val/ shards (default: synthetic boxes)")
     parser.add_argument("--batch-size", type=int, default=None, help="views per step (the config's: 8)")
@@ -169,8 +170,10 @@ def run(args: argparse.Namespace) -> int:
             continue
         jobs.append((name, own_src, {"bf16": "bf16" in name, "compile": "compile" in name}))
     if args.against is not None:
-        # the other tree's own config, its defaults (fp32, eager): only keys every release knows
-        jobs.append((f"against {args.against}", Path(args.against), {"bf16": False}))
+        # the other tree's own config with each requested eager variant (keys it does not know are dropped)
+        for name in variants:
+            if "compile" not in name:
+                jobs.append((f"{name} of {args.against}", Path(args.against), {"bf16": "bf16" in name}))
     results: dict[str, _Result] = {}
     procs: dict[str, subprocess.Popen] = {}
     with tempfile.TemporaryDirectory(prefix="pcfgrasp-bench-train-") as tmp:

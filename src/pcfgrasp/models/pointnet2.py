@@ -12,13 +12,18 @@ Two inference speed-ups live here (see :mod:`pcfgrasp.models.fast`):
   ``W [p_j - p_i, f_j] = (W_x p_j + W_f f_j) - W_x p_i``: with ``pregroup`` on, it is applied once per
   support point and once per centre, and the (narrower) result is grouped, instead of being applied to
   every one of the ``M * K`` grouped rows. It is the same function (equal within float rounding), in
-  training too, because BatchNorm and ReLU come after the linear map either way.
+  training too, because BatchNorm and ReLU come after the linear map either way. While training, a
+  grouped MLP whose inputs need no gradient (the PCF-Layer's relative xyz) groups its inputs anyway:
+  there the pregrouped gather's backward pass costs more than it saves.
 
 At inference (no autograd, BatchNorm on running statistics or folded) the grouped MLPs run over chunks
 of centres (:data:`CHUNK_ELEMENTS`), so that their intermediates stay cache-sized and their memory is
 reused instead of freshly mapped for every layer.
-With autograd on, max-pooling uses ``max`` (a cheap scatter backward) and ReLU / subtraction are out of
-place (an in-place op on a view makes autograd copy whole tensors).
+With autograd on, max-pooling keeps the arg-max for a cheap scatter backward (for bf16, one packed
+integer ``amax`` instead of the slower native ``max`` with indices), the last layer's ReLU moves behind
+the max-pool (``relu(max x) = max relu(x)``: no full-size ReLU passes), the other ReLUs run in place on
+the BatchNorm output, and subtraction is out of place (an in-place op on a view makes autograd copy whole
+tensors).
 
 A third, :meth:`PointConv.enable_fused` (called by :func:`~pcfgrasp.models.fast.prepare_for_inference`),
 runs a folded single-part layer on the CPU as one oneDNN matrix product with the bias and ReLU fused into it
@@ -51,6 +56,7 @@ from pcfgrasp.ops import (
     group,
     three_nn_interpolate,
 )
+from pcfgrasp.ops._validate import check_index
 
 #: Elements (rows x widest layer) of one chunk of neighbourhoods at inference (see GroupedMLP).
 CHUNK_ELEMENTS: int = 1 << 21
@@ -63,12 +69,14 @@ __all__ = [
     "SetAbstractionAll",
     "SetAbstractionMSG",
     "SharedMLP",
+    "bn_relu_max_pool",
     "fold_batchnorm",
     "fused_linear",
     "fused_linear_available",
     "geometry_precision",
     "group_features",
     "max_pool",
+    "relu_max_pool",
     "set_compiled",
     "set_pregroup",
 ]
@@ -124,7 +132,8 @@ def fused_linear(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, relu
 def max_pool(x: torch.Tensor, dim: int, nonnegative: bool = False) -> torch.Tensor:
     """Max over ``dim``. With autograd on, ``max`` (the gradient goes to one arg-max entry: a zero fill
     and a scatter) instead of ``amax`` (whose backward spreads it over ties with several full-size
-    temporaries; why: ``docs/measurements.md``, section "PointNet++ layers").
+    temporaries; why: ``docs/measurements.md``, section "PointNet++ layers"); for a non-negative bf16
+    CPU tensor the same values and arg-max from one packed integer ``amax`` (``_PackedMax``).
 
     ``nonnegative``: the caller guarantees ``x >= 0`` (a ReLU output). A bf16 tensor without autograd
     is then reduced as int16 bit patterns, which order like the values for non-negative numbers
@@ -132,10 +141,161 @@ def max_pool(x: torch.Tensor, dim: int, nonnegative: bool = False) -> torch.Tens
     (why: ``docs/measurements.md``, section "PointNet++ layers").
     """
     if _tracks_grad(x):
+        if nonnegative and _packs(x, dim):
+            return _PackedMax.apply(x, dim, False)
         return x.max(dim=dim).values
     if nonnegative and x.dtype == torch.bfloat16:
         return x.view(torch.int16).amax(dim=dim).view(torch.bfloat16)
     return x.amax(dim=dim)
+
+
+#: Longest reduced dimension :class:`_PackedMax` takes (its position code has 16 bits).
+_PACKED_MAX_SIZE: int = 1 << 16
+
+
+def _packs(x: torch.Tensor, dim: int) -> bool:
+    """Whether :class:`_PackedMax` takes ``x``: a bf16 CPU tensor (where it was measured faster) whose
+    ``dim`` has 1 to 65,536 entries."""
+    return x.dtype == torch.bfloat16 and x.device.type == "cpu" and 0 < x.shape[dim] <= _PACKED_MAX_SIZE
+
+
+class _PackedMax(torch.autograd.Function):
+    """Max over ``dim`` of a bf16 tensor, with the arg-max for the backward pass, in one integer ``amax``;
+    optionally of its ReLU (``relu(max x) = max relu(x)``).
+
+    A bf16 value widened to float32 has zero low 16 bits, and non-negative float32 values order like
+    their int32 bit patterns (negative ones have negative patterns, below every non-negative one); so
+    ``bits(float(x)) | (K - 1 - k)`` at position ``k`` orders non-negative values by value first and,
+    among equal values, by the lowest position. One ``amax`` over that int32 tensor gives the maximum
+    (high 16 bits) and its first position (low 16 bits). For non-negative ``x`` this is ``x.max(dim)``
+    (value and, for ties, the first position) except that ``-0.0`` orders below ``+0.0`` (a zero whose
+    gradient through a ReLU is zero either way) and a NaN with the sign bit set is never chosen. With
+    ``relu``, ``x`` may have any sign: a negative maximum (every entry negative) gives 0 and no gradient,
+    as a ReLU before the max would, without the ReLU's full-size forward and backward passes. The native
+    ``max`` with indices was 2x slower than this on bf16 neighbourhoods (why: ``docs/measurements.md``,
+    "Where a training step's time goes"). The backward pass scatters the gradient to the arg-max, as
+    ``max`` does.
+    """
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor, dim: int, relu: bool) -> torch.Tensor:  # type: ignore[override]
+        dim = dim % x.dim()
+        k = x.shape[dim]
+        shape = [1] * x.dim()
+        shape[dim] = k
+        code = torch.arange(k - 1, -1, -1, dtype=torch.int32, device=x.device).view(shape)
+        packed = x.float().view(torch.int32).bitwise_or_(code)  # a new tensor: x is not modified
+        best = packed.amax(dim=dim)
+        index = (k - 1) - best.bitwise_and(0xFFFF).long()
+        value = best.bitwise_and_(-65536).view(torch.float32)
+        if relu:
+            keep = value > 0
+            value = value.clamp_min_(0.0)  # also maps a negative maximum's bits (any order) to 0
+            ctx.save_for_backward(index, keep)
+        else:
+            ctx.save_for_backward(index)
+        ctx.dim, ctx.shape = dim, x.shape
+        return value.to(torch.bfloat16)
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor) -> tuple[torch.Tensor, None, None]:  # type: ignore[override]
+        index = ctx.saved_tensors[0]
+        if len(ctx.saved_tensors) == 2:
+            grad = grad * ctx.saved_tensors[1]
+        out = grad.new_zeros(ctx.shape)
+        return out.scatter_(ctx.dim, index.unsqueeze(ctx.dim), grad.unsqueeze(ctx.dim)), None, None
+
+
+#: Elements of one float32 block of :class:`_BatchNormReluMax`'s backward pass (cache-sized).
+_BACKWARD_BLOCK: int = 1 << 19
+
+
+class _BatchNormReluMax(torch.autograd.Function):
+    """``max_k relu(BatchNorm(h))`` over dim 2 of a bf16 ``(B, M, K, C)`` linear response, in training
+    mode (batch statistics; the running statistics are updated as :class:`torch.nn.BatchNorm1d` does).
+
+    The forward pass is the native BatchNorm and :class:`_PackedMax`. The backward pass uses that the
+    gradient reaching the BatchNorm output is zero except at each column's arg-max: with ``x^`` the
+    normalised input, ``s = gamma / sigma`` and ``n`` rows, BatchNorm's input gradient
+    ``s (g - mean(g) - x^ mean(g x^))`` is a per-channel affine function of ``h`` plus ``s g`` at the
+    arg-max entries, and ``mean(g)``, ``mean(g x^)`` need only the ``B M C`` pooled entries. So the
+    full-size tensor is read once and written once (in cache-sized float32 blocks), instead of a zero
+    fill and a scatter followed by BatchNorm's own backward (two reads of the gradient and the input).
+    Same gradients as the composition of the native ops, up to float rounding (tested).
+    """
+
+    @staticmethod
+    def forward(  # type: ignore[override]
+        ctx, h: torch.Tensor, weight: torch.Tensor | None, bias: torch.Tensor | None, bn: ChannelBatchNorm
+    ) -> torch.Tensor:
+        b, m, k, c = h.shape
+        w = weight if weight is not None else h.new_ones(c, dtype=torch.float32)
+        bb = bias if bias is not None else h.new_zeros(c, dtype=torch.float32)
+        y, mean, invstd = torch.ops.aten.native_batch_norm(
+            h.reshape(-1, c), w, bb, bn.running_mean, bn.running_var, True, bn.running_update_factor(), bn.eps
+        )
+        code = torch.arange(k - 1, -1, -1, dtype=torch.int32, device=h.device).view(1, 1, k, 1)
+        best = y.view(b, m, k, c).float().view(torch.int32).bitwise_or_(code).amax(dim=2)
+        del y
+        index = (k - 1) - best.bitwise_and(0xFFFF).long()  # (B, M, C)
+        value = best.bitwise_and_(-65536).view(torch.float32)
+        keep = value > 0
+        selected = h.gather(2, index.unsqueeze(2)).squeeze(2)  # h at each arg-max, (B, M, C)
+        ctx.save_for_backward(h, index, keep, selected, mean, invstd, w)
+        ctx.affine = (weight is not None, bias is not None)
+        return value.clamp_min_(0.0).to(torch.bfloat16)
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor):  # type: ignore[override]
+        h, index, keep, selected, mean, invstd, weight = ctx.saved_tensors
+        b, m, k, c = h.shape
+        n = b * m * k
+        g = grad.float() * keep  # (B, M, C): the gradient at each arg-max (after the ReLU)
+        xhat = (selected.float() - mean) * invstd
+        sum_g = g.sum(dim=(0, 1))
+        sum_gx = (g * xhat).sum(dim=(0, 1))
+        scale = weight.float() * invstd  # (C,)
+        slope = -scale * invstd * sum_gx / n  # the dense part: slope * (h - mean) + offset
+        offset = -scale * sum_g / n
+        sparse = g * scale  # plus s g at the arg-max entries
+        out = torch.empty_like(h)
+        rows = b * m
+        hv, ov = h.view(rows, k, c), out.view(rows, k, c)
+        iv, sv = index.view(rows, 1, c), sparse.view(rows, 1, c)
+        step = max(1, _BACKWARD_BLOCK // (k * c))
+        for start in range(0, rows, step):
+            stop = min(rows, start + step)
+            block = torch.addcmul(offset, hv[start:stop] - mean, slope)  # float32 (rows, K, C)
+            block.scatter_add_(1, iv[start:stop], sv[start:stop])
+            ov[start:stop] = block
+        grad_weight = sum_gx if ctx.affine[0] else None
+        grad_bias = sum_g if ctx.affine[1] else None
+        return out, grad_weight, grad_bias, None
+
+
+def bn_relu_max_pool(h: torch.Tensor, bn: ChannelBatchNorm, dim: int = 2) -> torch.Tensor:
+    """``max_pool(relu(bn(h)), dim)`` for a ``(B, M, K, C)`` linear response ``h`` (the same function).
+
+    With autograd on, ``bn`` in training mode, a bf16 CPU ``h`` (bf16 autocast training), ``dim`` 2 and
+    at most 65,536 neighbours, one fused step (``_BatchNormReluMax``: the native BatchNorm, a packed
+    ``amax`` and a backward pass that reads and writes the full-size tensor once); otherwise BatchNorm,
+    then :func:`relu_max_pool`. The running statistics are updated as ``bn(h)`` would.
+    """
+    if _tracks_grad(h) and bn.training and h.dim() == 4 and dim % 4 == 2 and _packs(h, 2) and h.numel() > 0:
+        return _BatchNormReluMax.apply(h, bn.weight, bn.bias, bn)
+    return relu_max_pool(bn(h), dim)
+
+
+def relu_max_pool(x: torch.Tensor, dim: int) -> torch.Tensor:
+    """``max_pool(relu(x), dim)``: the ReLU of the max over ``dim`` (the same function).
+
+    With autograd on and a bf16 CPU ``x`` (bf16 autocast training) it is one packed ``amax`` (see
+    ``_PackedMax``) and the ReLU costs nothing on the full-size tensor; otherwise ReLU, then
+    :func:`max_pool`. ``x`` is not modified.
+    """
+    if _tracks_grad(x) and _packs(x, dim):
+        return _PackedMax.apply(x, dim, True)
+    return max_pool(F.relu(x), dim, nonnegative=True)
 
 
 def geometry_precision(like: torch.Tensor) -> torch.autocast:
@@ -151,15 +311,42 @@ def group_features(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
     """:func:`pcfgrasp.ops.group` for any float dtype: ``(B, N, C)``, ``(B, M, K)`` -> ``(B, M, K, C)``.
 
     ``ops.group`` takes float32/float64. A bf16/fp16 tensor (bf16 autocast) that needs no gradient and
-    has an even channel count is gathered bit-exactly as float32 pairs (a gather only copies bits);
-    otherwise it is gathered in float32 and cast back.
+    has an even channel count is gathered bit-exactly as float32 pairs (a gather only copies bits); one
+    that needs a gradient is gathered in its own dtype and its gradient summed in float32
+    (``_HalfGather``); otherwise it is gathered in float32 and cast back.
     """
     if x.dtype in (torch.float32, torch.float64):
         return group(x, idx)
     if x.element_size() == 2 and x.shape[-1] % 2 == 0 and not _tracks_grad(x):
         packed = x.contiguous().view(torch.float32)  # (B, N, C / 2): two 16-bit values per element
         return group(packed, idx).view(x.dtype)
+    if _tracks_grad(x) and x.dim() == 3 and idx.dim() == 3:
+        check_index(idx, "idx", x, "x")
+        return _HalfGather.apply(x, idx)
     return group(x.float(), idx).to(x.dtype)
+
+
+class _HalfGather(torch.autograd.Function):
+    """:func:`group` of a 16-bit float tensor with autograd: gathered in its own dtype, the backward pass
+    summed in float32 (as a float32 gather of ``x.float()`` cast back would, without the two full-size
+    float32 copies of the forward pass)."""
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:  # type: ignore[override]
+        batch, n, c = x.shape
+        flat = (idx.reshape(batch, -1).long() + torch.arange(batch, device=x.device).mul_(n).unsqueeze(1))
+        flat = flat.reshape(-1)
+        ctx.save_for_backward(flat)
+        ctx.shape = x.shape
+        return x.reshape(batch * n, c).index_select(0, flat).reshape(*idx.shape, c)
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor) -> tuple[torch.Tensor, None]:  # type: ignore[override]
+        (flat,) = ctx.saved_tensors
+        batch, n, c = ctx.shape
+        total = grad.new_zeros(batch * n, c, dtype=torch.float32)
+        total.index_add_(0, flat, grad.reshape(-1, c).float())
+        return total.to(grad.dtype).reshape(batch, n, c), None
 
 
 class ChannelBatchNorm(nn.BatchNorm1d):
@@ -171,6 +358,16 @@ class ChannelBatchNorm(nn.BatchNorm1d):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         shape = x.shape
         return super().forward(x.reshape(-1, shape[-1])).reshape(shape)
+
+    def running_update_factor(self) -> float:
+        """Count one more training batch and return the running statistics' update factor, as
+        :class:`torch.nn.BatchNorm1d` does in training mode (``momentum``, or the cumulative average's
+        ``1 / batches`` when ``momentum`` is None)."""
+        if self.num_batches_tracked is not None:
+            self.num_batches_tracked.add_(1)
+            if self.momentum is None:
+                return 1.0 / float(self.num_batches_tracked)
+        return 0.0 if self.momentum is None else float(self.momentum)
 
 
 class PointConv(nn.Module):
@@ -245,11 +442,20 @@ class PointConv(nn.Module):
             h = self.accumulate(h, i, xs[i])
         return h
 
-    def post(self, h: torch.Tensor) -> torch.Tensor:
-        """BatchNorm and ReLU of a linear response ``h`` (``(..., out)``); may modify ``h`` in place."""
+    def post(self, h: torch.Tensor, relu: bool = True) -> torch.Tensor:
+        """BatchNorm and ReLU of a linear response ``h`` (``(..., out)``); may modify ``h`` in place.
+
+        ``relu=False`` leaves out the layer's ReLU (a caller that applies it later, e.g. after a max-pool).
+        """
+        relu = self.relu and relu
         if self.bn is not None:
+            if relu and _tracks_grad(h):
+                # BatchNorm's backward needs its input, not its output: the ReLU may run in place on
+                # the (not yet reshaped, so not a view) BatchNorm output
+                shape = h.shape
+                return F.relu_(nn.BatchNorm1d.forward(self.bn, h.reshape(-1, shape[-1]))).reshape(shape)
             h = self.bn(h)
-        if self.relu:
+        if relu:
             # In place only without autograd: an in-place op on a view (the reshaped BatchNorm or gather
             # output) makes autograd copy whole tensors in the backward pass.
             h = F.relu(h, inplace=not _tracks_grad(h))
@@ -382,6 +588,30 @@ class GroupedMLP(nn.Module):
         self.compiled = False  # set_compiled: the training path runs as one torch.compile graph
         self._compiled_block: Callable[..., torch.Tensor] | None = None
 
+    def _group_inputs(self, xyz: torch.Tensor, features: torch.Tensor | None) -> bool:
+        """Whether to group the inputs even with ``pregroup`` on: while training under CPU bf16 autocast, when
+        no input needs a gradient (the PCF-Layer's relative xyz) and the input is not wider than the
+        first layer.
+
+        Pregrouping then makes the backward pass scatter the gradient of every grouped row back onto
+        the support points (an ``index_add``) only to reach the first layer's weights; grouping the
+        3-channel input and applying the first layer to every row gets them from one matrix product.
+        Measured 10-20 % faster per PCF-Layer scale in bf16, but up to 9 % slower in fp32
+        (``docs/measurements.md``, "Where a training step's time goes"); the same function either way.
+        """
+        first = self.mlp.first
+        device = xyz.device.type
+        return (
+            device == "cpu"
+            and torch.is_grad_enabled()
+            and torch.is_autocast_enabled(device)
+            and torch.get_autocast_dtype(device) == torch.bfloat16
+            and first.parts[0].weight.requires_grad
+            and not xyz.requires_grad
+            and (features is None or not features.requires_grad)
+            and 3 + self.in_features <= first.out_channels
+        )
+
     def can_chunk(self) -> bool:
         """Whether rows are independent here (no autograd, BatchNorm on running statistics or folded)."""
         if torch.is_grad_enabled():
@@ -396,7 +626,7 @@ class GroupedMLP(nn.Module):
         idx: torch.Tensor,
     ) -> torch.Tensor:
         first = self.mlp.first
-        if self.pregroup:
+        if self.pregroup and not self._group_inputs(xyz, features):
             u = first.part(0, xyz, bias=True)  # (B, N, W): W_x p_j + b
             if self.in_features:
                 u = first.accumulate(u, 1, features)  # + W_f f_j
@@ -468,8 +698,19 @@ class GroupedMLP(nn.Module):
             h = first.part(0, rel.to(xyz.dtype), bias=True)
             if self.in_features:
                 h = first.accumulate(h, 1, group_features(features, idx))
+        layers = self.mlp.layers
+        if layers[-1].relu and _tracks_grad(h):
+            # training: the last ReLU after the max-pool (the same function; no full-size ReLU passes)
+            for i, layer in enumerate(layers):
+                if i:
+                    h = layer.response(h)
+                if i == len(layers) - 1:
+                    if layer.bn is not None:
+                        return bn_relu_max_pool(h, layer.bn, dim=2)
+                    return relu_max_pool(layer.post(h, relu=False), dim=2)
+                h = layer.post(h)
         h = self.mlp.rest(first.post(h))
-        return max_pool(h, dim=2, nonnegative=self.mlp.layers[-1].relu)
+        return max_pool(h, dim=2, nonnegative=layers[-1].relu)
 
 
 _COMPILE_FAILED = False

@@ -8,6 +8,8 @@ int64. Every function validates its arguments and raises :class:`ValueError` nam
 - :func:`ball_query` / :func:`ball_query_multi`: PointNet++ ball query, one radius or several radii
   sharing one distance computation (the PCF-Layer's query).
 - :func:`knn`: exact k nearest neighbours, squared distances ascending.
+- :func:`nearest_point`: the exact nearest point (lowest index among ties), ranked by a matrix product and
+  proven against its rounding-error bound (labels from thousands of contacts).
 - :func:`group`: gather ``(B, N, C)`` rows by ``(B, M, K)`` indices, differentiable.
 - :func:`three_nn_interpolate`: PointNet++ feature propagation (inverse-distance weights).
 - :func:`chamfer_distance`: CD-L1 (PCN) / CD-L2, differentiable.
@@ -24,7 +26,7 @@ from pcfgrasp.ops.fps import farthest_point_sample, kdline_height
 from pcfgrasp.ops.grasp_frame import grasp_frame_occupancy
 from pcfgrasp.ops.group import group
 from pcfgrasp.ops.interpolate import three_nn_interpolate
-from pcfgrasp.ops.knn import knn, pairwise_sqdist
+from pcfgrasp.ops.knn import knn, nearest_point, pairwise_sqdist
 
 __all__ = [
     "ball_query",
@@ -36,6 +38,7 @@ __all__ = [
     "kdline_height",
     "knn",
     "nearest_neighbors",
+    "nearest_point",
     "pairwise_sqdist",
     "three_nn_interpolate",
 ]

@@ -17,8 +17,11 @@ Implementation: one exact squared-distance block per chunk of centres (cache siz
 for every radius ``cs = cumsum(d2 < r2)`` along the points (int16 on the CPU) and
 ``searchsorted(cs, j)`` for ``j = 1..nsample`` gives the position of the ``j``-th hit directly; querying
 hit 1 instead of a hit beyond a centre's count does the padding, and a position of ``N`` marks an empty
-ball. The cost does not depend on the data (why not ``topk`` or ``nonzero`` compaction:
-``docs/measurements.md``, section "Ball query").
+ball. On the CPU each radius first tries a prefix of the points (adapted from one block of centres to
+the next): when every ball of the block has its ``nsample`` hits among the first ``L`` points, the counts
+and the search run over those ``L`` columns only, with the same result; otherwise over all of them (why
+not ``topk`` or ``nonzero`` compaction, and what the prefix saves: ``docs/measurements.md``, section
+"Ball query").
 """
 
 from __future__ import annotations
@@ -31,6 +34,11 @@ from pcfgrasp.ops._validate import check_int, check_points, check_radius, check_
 from pcfgrasp.ops.knn import row_chunks, sqdist_block
 
 __all__ = ["ball_query", "ball_query_multi"]
+
+
+#: Columns of the first prefix the CPU ball query tries per radius, and the shortest it adapts down to.
+_FIRST_PREFIX = 256
+_MIN_PREFIX = 64
 
 
 def ball_query(centers: torch.Tensor, points: torch.Tensor, radius: float, nsample: int) -> torch.Tensor:
@@ -117,6 +125,9 @@ def _ball_query(
         c_all = centers.detach()
         p = points.detach()
         bufs: dict[int, tuple[torch.Tensor, ...]] = {}
+        # columns tried first per radius (CPU): a prefix of the points where every ball already has its
+        # nsample hits; adapted from chunk to chunk
+        prefix = [min(n, _FIRST_PREFIX) for _ in ks]
         for start, stop in row_chunks(m, batch, n, device):
             rows = stop - start
             if rows not in bufs:  # one set of buffers per chunk length (at most two lengths)
@@ -129,7 +140,20 @@ def _ball_query(
             d2_buf, tmp_buf, mask_buf, cs_buf = bufs[rows]
             d2 = sqdist_block(c_all[:, start:stop], p, out=d2_buf, tmp=tmp_buf)
             nearest: torch.Tensor | None = None
-            for out, r2, rank in zip(outs, r2s, ranks, strict=True):
+            for i, (out, r2, rank) in enumerate(zip(outs, r2s, ranks, strict=True)):
+                if on_cpu and prefix[i] < n:
+                    cols = prefix[i]
+                    cs = torch.cumsum(torch.lt(d2[..., :cols], r2), dim=-1, dtype=count_dtype)
+                    full = cs[..., -1] >= rank.shape[0]  # (B, rows): every hit wanted lies in the prefix
+                    if bool(full.all()):
+                        # the same positions as over all columns (no padding: each ball has its hits)
+                        wanted = rank.expand(*cs.shape[:-1], -1).contiguous()
+                        out[:, start:stop] = torch.searchsorted(cs, wanted)
+                        half = cols // 2
+                        if half >= _MIN_PREFIX and bool((cs[..., half - 1] >= rank.shape[0]).all()):
+                            prefix[i] = half  # half the prefix would have done: try it next
+                        continue
+                    prefix[i] = min(n, 2 * cols)  # too short: all columns now, twice the prefix next
                 mask = torch.lt(d2, r2, out=mask_buf)  # in the input dtype (torch casts the scalar)
                 cs = torch.cumsum(mask, dim=-1, dtype=count_dtype, out=cs_buf)
                 # the j-th hit sits at the first position whose running count reaches j; asking for hit 1

@@ -19,7 +19,7 @@ import torch
 import torch.nn.functional as F
 
 from pcfgrasp.geometry import WIDTH_BIN_VALUES, width_to_bin
-from pcfgrasp.ops import knn
+from pcfgrasp.ops import nearest_point
 
 __all__ = ["DEFAULT_LABEL_RADIUS", "ContactSet", "PointLabels", "expand_contact_pairs", "point_labels"]
 
@@ -171,8 +171,7 @@ def point_labels(
         else:
             cpts = contacts.points.to(device=device, dtype=dtype)
             cpts = torch.where(valid.unsqueeze(-1), cpts, torch.full_like(cpts, _FAR))
-            sqd, idx = knn(points.detach(), cpts, 1)
-            sq, nearest = sqd[..., 0], idx[..., 0]
+            sq, nearest = nearest_point(points.detach(), cpts)
         positive = has_any[:, None] & (sq < r * r)
         dist = torch.where(has_any[:, None], sq.clamp_min(0).sqrt(), torch.full_like(sq, float("inf")))
         nearest_out = torch.where(has_any[:, None], nearest, torch.full_like(nearest, -1))

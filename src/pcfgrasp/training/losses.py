@@ -248,13 +248,25 @@ def _nearest_distance(x: torch.Tensor, y: torch.Tensor, y_sym: torch.Tensor, y_v
         # One product for both label sets: argmin_j ||x - y_j||^2 = argmin_j (||y_j||^2 - 2 x.y_j) (||x||^2
         # is the same for every j); invalid rows of y get an infinite norm. Ties go to the lower index,
         # so to y before y_sym, as a strict comparison of the two minima would.
-        p = y.shape[1]
-        yy = torch.cat([y, y_sym], dim=1).detach().float()  # (B, 2P, D)
-        norms = yy.square().sum(-1).masked_fill(~y_valid.repeat(1, 2), math.inf)  # (B, 2P)
+        y_d, y_sym_d, valid, order = y.detach(), y_sym.detach(), y_valid, None
+        counts = y_valid.sum(dim=1)
+        keep = int(counts.max()) if counts.numel() else 0
+        if 0 < keep <= (3 * y.shape[1]) // 4:
+            # only the valid rows (the positives): moved to the front in their order, so the search (and
+            # its ties) are the same over fewer columns
+            order = torch.argsort((~y_valid).to(torch.int8), dim=1, stable=True)[:, :keep]  # (B, keep)
+            rows = order.unsqueeze(-1).expand(-1, -1, y.shape[-1])
+            y_d, y_sym_d = torch.gather(y_d, 1, rows), torch.gather(y_sym_d, 1, rows)
+            valid = torch.gather(y_valid, 1, order)
+        p = y_d.shape[1]
+        yy = torch.cat([y_d, y_sym_d], dim=1).float()  # (B, 2P, D)
+        norms = yy.square().sum(-1).masked_fill(~valid.repeat(1, 2), math.inf)  # (B, 2P)
         score = torch.baddbmm(norms.unsqueeze(1), x.detach().float(), yy.transpose(1, 2), alpha=-2.0)
         best = score.argmin(dim=2)  # (B, N) into [y, y_sym]
         use_sym = best >= p
         idx = torch.where(use_sym, best - p, best)
+        if order is not None:
+            idx = torch.gather(order, 1, idx)  # back to rows of y
     gather = idx.unsqueeze(-1).expand(-1, -1, y.shape[-1])
     target = torch.where(use_sym.unsqueeze(-1), torch.gather(y_sym, 1, gather), torch.gather(y, 1, gather))
     sq = (x - target).square().sum(-1)
