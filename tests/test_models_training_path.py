@@ -173,3 +173,17 @@ def test_bf16_gather_with_gradients_equals_the_float32_gather_bit_for_bit() -> N
     assert got.dtype == torch.bfloat16 and torch.equal(got, ref) and torch.equal(got_grad, x.grad)
     with pytest.raises(ValueError, match=r"^idx"):
         pointnet2.group_features(x, torch.full((2, 3, 4), 50))
+
+
+def test_bn_relu_max_pool_takes_a_non_contiguous_input() -> None:
+    torch.manual_seed(3)
+    bn = ChannelBatchNorm(8)
+    ref_bn = copy.deepcopy(bn)
+    base = torch.randn(2, 9, 5, 16).bfloat16()
+    h = base[..., ::2].requires_grad_(True)  # every other channel: not contiguous
+    g = torch.randn(2, 9, 8).bfloat16()
+    pointnet2.bn_relu_max_pool(h, bn).backward(g)
+    href = base[..., ::2].clone().requires_grad_(True)
+    torch.relu(ref_bn(href)).max(dim=2).values.backward(g)
+    scale = float(href.grad.float().abs().max())
+    torch.testing.assert_close(h.grad.float(), href.grad.float(), atol=1e-2 * scale, rtol=1e-2)

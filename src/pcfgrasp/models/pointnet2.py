@@ -282,7 +282,7 @@ def bn_relu_max_pool(h: torch.Tensor, bn: ChannelBatchNorm, dim: int = 2) -> tor
     then :func:`relu_max_pool`. The running statistics are updated as ``bn(h)`` would.
     """
     if _tracks_grad(h) and bn.training and h.dim() == 4 and dim % 4 == 2 and _packs(h, 2) and h.numel() > 0:
-        return _BatchNormReluMax.apply(h, bn.weight, bn.bias, bn)
+        return _BatchNormReluMax.apply(h.contiguous(), bn.weight, bn.bias, bn)
     return relu_max_pool(bn(h), dim)
 
 
