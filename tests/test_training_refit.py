@@ -68,10 +68,6 @@ def test_refit_changes_only_the_width_head_and_fits_its_rows(data, net) -> None:
         assert same != key.startswith("heads.width."), key  # every width-head tensor moved, nothing else
     # the network given is left as it was; the evaluation sees the new widths
     _assert_evaluation_agrees(new, data, report)
-    with pytest.raises(ValueError, match="loss"):
-        WidthRefitConfig(loss="mse")
-    with pytest.raises(ValueError, match="points_per_view"):
-        WidthRefitConfig(points_per_view=0)
     with pytest.raises(ValueError, match="model"):
         refit_width_head(torch.nn.Linear(2, 2), data)
 
@@ -97,12 +93,16 @@ def test_local_head_is_fitted_on_grid_counts_and_nothing_else_moves(data, varian
     assert {k for k in changed if k not in old} == {k for k in changed if k.startswith("local_width.")}
     # the evaluation runs the local head inside the network and sees the same accuracy
     _assert_evaluation_agrees(new, data, report)
-    with pytest.raises(ValueError, match="head"):
-        WidthRefitConfig(head="geometric")
-    with pytest.raises(ValueError, match="local_hidden"):
-        WidthRefitConfig(local_hidden=0)
-    with pytest.raises(ValueError, match="lr_schedule"):
-        WidthRefitConfig(lr_schedule="step")
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [("loss", "mse"), ("points_per_view", 0), ("head", "geometric"), ("local_hidden", 0),
+     ("lr_schedule", "step")],
+)
+def test_refit_config_rejects_bad_values(field: str, value: object) -> None:
+    with pytest.raises(ValueError, match=field):
+        WidthRefitConfig(**{field: value})
 
 
 def test_cli_writes_an_exportable_checkpoint_and_a_report(data, net, tmp_path, capsys) -> None:

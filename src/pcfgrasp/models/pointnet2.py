@@ -159,6 +159,18 @@ def _packs(x: torch.Tensor, dim: int) -> bool:
     return x.dtype == torch.bfloat16 and x.device.type == "cpu" and 0 < x.shape[dim] <= _PACKED_MAX_SIZE
 
 
+def _packed_amax(x: torch.Tensor, dim: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """The packed integer ``amax`` of :class:`_PackedMax`: ``(maximum as float32, first arg-max)`` of a
+    bf16 ``x`` over ``dim`` (a non-negative ``dim``); ``x`` is not modified."""
+    k = x.shape[dim]
+    shape = [1] * x.dim()
+    shape[dim] = k
+    code = torch.arange(k - 1, -1, -1, dtype=torch.int32, device=x.device).view(shape)
+    best = x.float().view(torch.int32).bitwise_or_(code).amax(dim=dim)  # float() is a new tensor
+    index = (k - 1) - best.bitwise_and(0xFFFF).long()
+    return best.bitwise_and_(-65536).view(torch.float32), index
+
+
 class _PackedMax(torch.autograd.Function):
     """Max over ``dim`` of a bf16 tensor, with the arg-max for the backward pass, in one integer ``amax``;
     optionally of its ReLU (``relu(max x) = max relu(x)``).
@@ -180,14 +192,7 @@ class _PackedMax(torch.autograd.Function):
     @staticmethod
     def forward(ctx, x: torch.Tensor, dim: int, relu: bool) -> torch.Tensor:  # type: ignore[override]
         dim = dim % x.dim()
-        k = x.shape[dim]
-        shape = [1] * x.dim()
-        shape[dim] = k
-        code = torch.arange(k - 1, -1, -1, dtype=torch.int32, device=x.device).view(shape)
-        packed = x.float().view(torch.int32).bitwise_or_(code)  # a new tensor: x is not modified
-        best = packed.amax(dim=dim)
-        index = (k - 1) - best.bitwise_and(0xFFFF).long()
-        value = best.bitwise_and_(-65536).view(torch.float32)
+        value, index = _packed_amax(x, dim)
         if relu:
             keep = value > 0
             value = value.clamp_min_(0.0)  # also maps a negative maximum's bits (any order) to 0
@@ -234,11 +239,8 @@ class _BatchNormReluMax(torch.autograd.Function):
         y, mean, invstd = torch.ops.aten.native_batch_norm(
             h.reshape(-1, c), w, bb, bn.running_mean, bn.running_var, True, bn.running_update_factor(), bn.eps
         )
-        code = torch.arange(k - 1, -1, -1, dtype=torch.int32, device=h.device).view(1, 1, k, 1)
-        best = y.view(b, m, k, c).float().view(torch.int32).bitwise_or_(code).amax(dim=2)
+        value, index = _packed_amax(y.view(b, m, k, c), 2)  # (B, M, C) each
         del y
-        index = (k - 1) - best.bitwise_and(0xFFFF).long()  # (B, M, C)
-        value = best.bitwise_and_(-65536).view(torch.float32)
         keep = value > 0
         selected = h.gather(2, index.unsqueeze(2)).squeeze(2)  # h at each arg-max, (B, M, C)
         ctx.save_for_backward(h, index, keep, selected, mean, invstd, w)
