@@ -268,3 +268,60 @@ def test_a_shipped_weights_name_wins_over_a_folder_of_that_name(net, tmp_path, m
     folder = _load_grasp_network("./default", "cpu", None)
     assert shipped.config.num_points == 1024
     assert folder.config.num_points == net.config.num_points != 1024
+
+
+class _Shifted(torch.nn.Module):
+    """A stand-in completion network: its input moved by a fixed offset (an analytic reference)."""
+
+    def forward(self, points: torch.Tensor) -> torch.Tensor:
+        return points + torch.tensor([0.003, -0.001, 0.002])
+
+
+def test_completion_chamfer_per_category_matches_brute_force(data) -> None:
+    from scipy.spatial import cKDTree
+
+    from pcfgrasp.data.objects import UNSEEN_CATEGORIES
+    from pcfgrasp.training.evaluate import evaluate_completion_network
+
+    res = evaluate_completion_network(_Shifted(), data, EvalConfig(split="val", batch_size=2))
+    ds = ViewDataset(data, "val")
+    samples = TrainingSamples(ds)
+    per_cat: dict[str, list[float]] = {}
+    for i, cat in enumerate(view_categories(ds)):
+        s = samples[i]
+        pred = np.asarray(s["points"], np.float64) + np.array([0.003, -0.001, 0.002])
+        target = np.asarray(s["completion"], np.float64)
+        d1 = cKDTree(target).query(pred)[0].mean()
+        d2 = cKDTree(pred).query(target)[0].mean()
+        per_cat.setdefault(cat, []).append(1000.0 * (d1 + d2) / 2)
+    assert set(res["categories"]) == set(per_cat) and "apple" in per_cat
+    for cat, values in per_cat.items():
+        got = res["categories"][cat]
+        assert got["views"] == len(values)
+        assert got["chamfer_l1_mm"] == pytest.approx(np.mean(values), rel=1e-4)
+    unseen = [np.mean(v) for c, v in per_cat.items() if c in UNSEEN_CATEGORIES]
+    assert res["groups"]["unseen"]["chamfer_l1_mm"] == pytest.approx(np.mean(unseen), rel=1e-4)
+    assert res["groups"]["all"]["chamfer_l1_mm"] == pytest.approx(
+        np.mean([np.mean(v) for v in per_cat.values()]), rel=1e-4
+    )
+    with pytest.raises(ValueError, match=r"config\.split"):
+        evaluate_completion_network(_Shifted(), data, EvalConfig(split="nope"))
+
+
+def test_cli_evaluates_a_completion_network(data, tmp_path, capsys) -> None:
+    from _helpers import tiny_completion
+
+    torch.manual_seed(0)
+    comp = save_model(build_model(tiny_completion()), tmp_path / "comp.safetensors")
+    grasp = save_model(build_model(tiny_grasp("pointnet")), tmp_path / "pn")
+    out = tmp_path / "eval"
+    assert main(["train", "evaluate", f"pcn={comp}", "--data", str(data), "--split", "val",
+                 "--out", str(out), "--no-progress"]) == 0
+    text = capsys.readouterr().out
+    assert "chamfer_l1_mm" in text and "| pcn |" in text
+    saved = json.loads((out / "evaluation.json").read_text())
+    assert saved["networks"]["pcn"]["groups"]["all"]["chamfer_l1_mm"] > 0
+    assert (out / "evaluation_chamfer_l1_mm.png").stat().st_size > 0
+    assert main(["train", "evaluate", f"pcn={comp}", f"pn={grasp}", "--data", str(data), "--split", "val",
+                 "--no-progress"]) == 2
+    assert "separate calls" in capsys.readouterr().err

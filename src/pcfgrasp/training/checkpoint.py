@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from safetensors import safe_open
 from safetensors.torch import load_file, save_file
 from torch import nn
 
@@ -48,7 +49,9 @@ __all__ = [
     "load_checkpoint",
     "optimizer_state_from_tensors",
     "optimizer_state_to_tensors",
+    "pack_run",
     "save_checkpoint",
+    "unpack_run",
 ]
 
 #: ``state.json`` format name and version.
@@ -252,3 +255,158 @@ def load_checkpoint(
     if scheduler is not None and payload.get("scheduler") is not None:
         scheduler.load_state_dict(payload["scheduler"])
     return payload["trainer"]
+
+
+# ------------------------------------------------------------------------------------ portable runs
+
+#: What a packed run keeps besides ``last/``: the logs its curves are drawn from.
+_RUN_LOGS: tuple[str, ...] = ("train.csv", "val.csv", "final.json")
+_COMPLETION = "completion."
+
+
+def _completion_digest(tensors: dict[str, torch.Tensor]) -> str:
+    """SHA-256 of a completion network's tensors (keys without prefix, sorted; float32 bytes)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for key in sorted(tensors):
+        value = tensors[key].detach().cpu().contiguous()
+        value = value.float() if value.is_floating_point() else value
+        h.update(key.encode())
+        h.update(str(tuple(value.shape)).encode())
+        h.update(value.numpy().tobytes())
+    return h.hexdigest()
+
+
+def _write_dir_atomically(directory: Path, fill: Any) -> Path:
+    """Fill a temporary directory next to ``directory`` with ``fill(tmp)``, then move it into place."""
+    directory.parent.mkdir(parents=True, exist_ok=True)
+    tmp = directory.with_name(f".{directory.name}.tmp-{os.getpid()}")
+    old = directory.with_name(f".{directory.name}.old-{os.getpid()}")
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    try:
+        tmp.mkdir()
+        fill(tmp)
+        for f in tmp.iterdir():
+            _fsync(f)
+        if directory.exists():
+            os.replace(directory, old)
+        os.replace(tmp, directory)
+        _fsync(directory.parent)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp)
+    if old.exists():
+        shutil.rmtree(old)
+    return directory
+
+
+def _checkpoint_of(run: Path) -> Path:
+    if is_checkpoint(run):
+        return run
+    if is_checkpoint(run / "last"):
+        return run / "last"
+    raise FileNotFoundError(f"run: no training checkpoint at {run} or {run / 'last'}")
+
+
+def pack_run(run: str | Path, dest: str | Path) -> Path:
+    """A portable, resumable copy of a training run without the frozen completion network's weights.
+
+    A grasp network's training checkpoint holds its frozen completion network (2.3 M parameters, 9 MB of
+    the pcf run's 16 MB). The packed copy drops those tensors and records their SHA-256 instead, so that a
+    run can be committed next to the one completion file it shares with others and continued on any
+    machine: :func:`unpack_run` puts the completion weights back (checked against the digest), then
+    ``pcfgrasp train grasp CONFIG --out RUN --resume`` continues the schedule exactly.
+
+    Args:
+        run: a run directory (its ``last/`` is packed) or a checkpoint directory.
+        dest: the packed run directory: ``dest/last/`` (model without ``completion.*`` tensors, optimiser,
+            state, configs) and the run's ``train.csv`` / ``val.csv`` / ``final.json`` where present.
+
+    Returns:
+        ``dest``.
+    """
+    run, dest = Path(run), Path(dest)
+    src = _checkpoint_of(run)
+    run_dir = src.parent if src.name in ("last", "best") else None
+    if dest.resolve() in (src.resolve(), run.resolve()):
+        raise ValueError(f"dest: {dest} is the run itself; pack into another directory")
+    with safe_open(str(src / MODEL_FILE), framework="pt") as fh:
+        metadata = dict(fh.metadata() or {})
+    weights = load_file(str(src / MODEL_FILE), device="cpu")
+    completion = {k[len(_COMPLETION):]: v for k, v in weights.items() if k.startswith(_COMPLETION)}
+    if completion:
+        metadata["packed_completion_sha256"] = _completion_digest(completion)
+    own = {k: v for k, v in weights.items() if not k.startswith(_COMPLETION)}
+
+    def fill(tmp: Path) -> None:
+        save_file(own, str(tmp / MODEL_FILE), metadata=metadata)
+        for f in src.iterdir():
+            if f.is_file() and f.name != MODEL_FILE:
+                shutil.copy2(f, tmp / f.name)
+
+    dest.mkdir(parents=True, exist_ok=True)
+    _write_dir_atomically(dest / "last", fill)
+    for name in _RUN_LOGS:
+        if run_dir is not None and (run_dir / name).is_file():
+            shutil.copy2(run_dir / name, dest / name)
+    return dest
+
+
+def unpack_run(packed: str | Path, out: str | Path, completion: str | Path | None = None) -> Path:
+    """Restore a run packed by :func:`pack_run` into ``out`` (``out/last/`` and the logs), ready to resume.
+
+    Args:
+        packed: the packed run directory.
+        out: the run directory to create (``out/last`` must not exist yet).
+        completion: the completion weights the run was trained with (a completion checkpoint, run
+            directory or ``.safetensors`` file); required when the packed network had a completion
+            network, and checked against the digest recorded when packing.
+
+    Returns:
+        ``out``.
+
+    Raises:
+        FileExistsError: ``out`` already holds a checkpoint.
+        ValueError: ``completion`` is missing or holds other weights than the run was trained with.
+    """
+    from pcfgrasp.models.pretrained import resolve_model_checkpoint
+
+    packed, out = Path(packed), Path(out)
+    src = _checkpoint_of(packed)
+    if (out / "last").exists():
+        raise FileExistsError(f"out: {out / 'last'} exists; unpack into a new run directory")
+    with safe_open(str(src / MODEL_FILE), framework="pt") as fh:
+        metadata = dict(fh.metadata() or {})
+    weights = load_file(str(src / MODEL_FILE), device="cpu")
+    digest = metadata.pop("packed_completion_sha256", None)
+    if digest is not None:
+        if completion is None:
+            raise ValueError(
+                f"completion: the run in {packed} was packed without its frozen completion network; pass "
+                f"the completion weights it was trained with"
+            )
+        path = resolve_model_checkpoint(Path(completion))
+        comp = load_file(str(path if path.suffix == ".safetensors" else path / MODEL_FILE), device="cpu")
+        if any(k.startswith(_COMPLETION) for k in comp):  # a grasp checkpoint that holds one
+            comp = {k[len(_COMPLETION):]: v for k, v in comp.items() if k.startswith(_COMPLETION)}
+        if _completion_digest(comp) != digest:
+            raise ValueError(
+                f"completion: {path} holds other weights than the completion network this run was "
+                f"trained with (SHA-256 differs)"
+            )
+        weights.update({_COMPLETION + k: v.float() if v.is_floating_point() else v for k, v in comp.items()})
+
+    def fill(tmp: Path) -> None:
+        save_file(weights, str(tmp / MODEL_FILE), metadata=metadata)
+        for f in src.iterdir():
+            if f.is_file() and f.name != MODEL_FILE:
+                shutil.copy2(f, tmp / f.name)
+
+    out.mkdir(parents=True, exist_ok=True)
+    _write_dir_atomically(out / "last", fill)
+    for name in _RUN_LOGS:
+        if (packed / name).is_file():
+            shutil.copy2(packed / name, out / name)
+    return out

@@ -10,6 +10,9 @@ Usage::
     pcfgrasp train configs            # list the packaged configs
     pcfgrasp train show CONFIG        # print a config as YAML (after the overrides)
     pcfgrasp train export RUN NAME    # a run's best network as shipped weights
+    pcfgrasp train pack RUN DEST      # a resumable copy of RUN without the frozen completion weights
+    pcfgrasp train curves [LABEL=]RUN... --out PNG   # validation curves of several runs side by side
+    pcfgrasp train unpack DEST RUN [--completion PATH]   # back to a run: then `train grasp ... --resume`
     pcfgrasp train evaluate WEIGHTS... --data DIR [--split test] [--out DIR]   # per-category metrics
     pcfgrasp train refit-width WEIGHTS --data DIR --out DIR   # refit the width head on frozen features
     pcfgrasp train pipeline [--minutes M] [--data DIR] [--runs DIR] [--export-to DIR] ...
@@ -125,9 +128,44 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     e.add_argument("--own-completion", action="store_true", help="grasp networks: also write their frozen "
                    "completion network as NAME_completion (instead of sharing default_completion)")
     e.set_defaults(func=_export)
+    pk = sub.add_parser(
+        "pack",
+        help="a portable, resumable copy of a run without its frozen completion weights",
+        description="Copy RUN/last (weights, optimiser, schedule, data position) and RUN's logs to DEST, "
+        "leaving out the frozen completion network's weights (their SHA-256 is kept): small enough to "
+        "commit. `pcfgrasp train unpack DEST RUN --completion PATH` restores it; then resume with "
+        "`pcfgrasp train grasp CONFIG --out RUN --resume`.",
+    )
+    pk.add_argument("run", metavar="RUN", help="run directory (its last/) or checkpoint directory")
+    pk.add_argument("dest", metavar="DEST", help="packed run directory to write")
+    pk.set_defaults(func=_pack)
+    up = sub.add_parser(
+        "unpack",
+        help="restore a packed run (then resume it with --resume)",
+        description="Restore a run written by `pcfgrasp train pack` into RUN (RUN/last must not exist), "
+        "putting back the completion weights it was trained with (checked against the recorded SHA-256).",
+    )
+    up.add_argument("packed", metavar="DEST", help="packed run directory")
+    up.add_argument("run", metavar="RUN", help="run directory to create")
+    up.add_argument("--completion", metavar="PATH", default=None,
+                    help="the completion weights the run was trained with (checkpoint, run or .safetensors; "
+                    "default: the completion_checkpoint of the packed train_config.yaml)")
+    up.set_defaults(func=_unpack)
+    cu = sub.add_parser(
+        "curves",
+        help="validation curves of several runs side by side (PNG)",
+        description="Draw the validation metrics (val.csv) of several runs against the optimiser step, one "
+        "panel per metric and one line per run: runs with the same budget compared at every step.",
+    )
+    cu.add_argument("runs", metavar="RUN", nargs="+", help="[LABEL=]run directory (or packed run)")
+    cu.add_argument("--out", metavar="PNG", required=True, help="the picture to write")
+    cu.add_argument("--metrics", default="precision,coverage,width_accuracy,loss_total",
+                    help="comma-separated val.csv columns (default: %(default)s)")
+    cu.set_defaults(func=_curves)
     v = sub.add_parser(
         "evaluate",
-        help="precision and coverage of grasp networks per category on a data split (JSON, PNG)",
+        help="precision and coverage of grasp networks (or completion networks' Chamfer distance) per "
+        "category on a data split (JSON, PNG)",
         description="Evaluate trained grasp networks on a split of a generated data set, per object "
         "category and for the unseen / seen groups (pcfgrasp.training.evaluate). WEIGHTS are shipped "
         "weights names (default, compact_pointnet, ...; a shipped name wins over a folder of the same "
@@ -301,6 +339,52 @@ def _export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _pack(args: argparse.Namespace) -> int:
+    from pcfgrasp.training.checkpoint import pack_run
+
+    dest = pack_run(args.run, args.dest)
+    size = sum(f.stat().st_size for f in dest.rglob("*") if f.is_file())
+    print(f"packed {args.run} into {dest} ({size / 1e6:.1f} MB)")
+    return 0
+
+
+def _curves(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from pcfgrasp.training.trainer import plot_comparison
+
+    runs: dict[str, str] = {}
+    for item in args.runs:
+        label, _, run = item.rpartition("=") if "=" in item else ("", "", item)
+        label = label or Path(run).name
+        if label in runs:
+            raise ValueError(f"runs: the label {label!r} is given twice (use LABEL=RUN)")
+        runs[label] = run
+    metrics = [m.strip() for m in args.metrics.split(",") if m.strip()]
+    out = plot_comparison(runs, args.out, metrics)
+    print(f"wrote {out}")
+    return 0
+
+
+def _unpack(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from pcfgrasp.models.pretrained import TRAIN_CONFIG_FILE
+    from pcfgrasp.training.checkpoint import unpack_run
+
+    completion = args.completion
+    if completion is None:
+        cfg_path = Path(args.packed) / "last" / TRAIN_CONFIG_FILE
+        if cfg_path.is_file():
+            saved = TrainConfig.load(cfg_path)
+            model = getattr(saved, "model", None)
+            completion = getattr(model, "completion_checkpoint", None) or saved.completion_checkpoint
+    out = unpack_run(args.packed, args.run, completion)
+    print(f"unpacked {args.packed} into {out}; continue with "
+          f"`pcfgrasp train STAGE CONFIG --out {out} --resume`")
+    return 0
+
+
 def _load_plain_grasp_network(spec: str, completion: str | None) -> Any:
     """A trainable (not inference-prepared) grasp network from a shipped name, run or checkpoint."""
     from pathlib import Path
@@ -354,6 +438,29 @@ def _refit_width(args: argparse.Namespace) -> int:
     return 0
 
 
+def _load_completion_network(spec: str) -> Any:
+    """The completion network in a run, checkpoint or ``.safetensors`` file; None for anything else."""
+    from pathlib import Path
+
+    from pcfgrasp.models import CompletionNet, load_model
+    from pcfgrasp.models.build import read_config
+    from pcfgrasp.models.config import CompletionConfig
+    from pcfgrasp.models.pretrained import resolve_model_checkpoint
+
+    path = Path(spec).expanduser()
+    if not path.exists():
+        return None
+    try:
+        path = resolve_model_checkpoint(path)
+    except FileNotFoundError:
+        return None
+    if not isinstance(read_config(path), CompletionConfig):
+        return None
+    net = load_model(path)
+    assert isinstance(net, CompletionNet)
+    return net
+
+
 def _load_grasp_network(spec: str, device: str, completion: str | None) -> Any:
     """A prepared grasp network from a shipped weights name, a run directory or a checkpoint."""
     from pcfgrasp.models import prepare_for_inference
@@ -366,6 +473,7 @@ def _evaluate(args: argparse.Namespace) -> int:
 
     from pcfgrasp.training.evaluate import (
         EvalConfig,
+        evaluate_completion_network,
         evaluate_grasp_network,
         format_table,
         plot_evaluation,
@@ -393,22 +501,35 @@ def _evaluate(args: argparse.Namespace) -> int:
             raise ValueError(f"weights: the label {label!r} is given twice (use LABEL=WEIGHTS)")
         specs[label] = spec
     results = {}
+    completions = {label: _load_completion_network(spec) for label, spec in specs.items()}
+    kinds = {"completion" if net is not None else "grasp" for net in completions.values()}
+    if len(kinds) > 1:
+        raise ValueError("weights: evaluate grasp networks and completion networks in separate calls")
     for label, spec in specs.items():
-        net = _load_grasp_network(spec, args.device, args.completion_checkpoint)
-        results[label] = evaluate_grasp_network(
-            net, args.data, config, device=args.device, progress=not args.no_progress
-        )
+        completion = completions[label]
+        if completion is not None:
+            results[label] = evaluate_completion_network(
+                completion.to(args.device), args.data, config, args.device, not args.no_progress
+            )
+        else:
+            net = _load_grasp_network(spec, args.device, args.completion_checkpoint)
+            results[label] = evaluate_grasp_network(
+                net, args.data, config, device=args.device, progress=not args.no_progress
+            )
         results[label]["weights"] = spec
     print(format_table(results))
     if args.out:
         out = Path(args.out)
         save_results({"config": next(iter(results.values()))["config"], "networks": results},
                      out / "evaluation.json")
-        charts = [plot_evaluation(results, out / f"evaluation_precision{k}.png", f"precision@{k}")
-                  for k in config.top_k]
-        charts += [plot_evaluation(results, out / f"evaluation_coverage{t:g}.png", f"coverage@{t:g}")
-                   for t in config.score_thresholds]
-        print(f"wrote {out / 'evaluation.json'} and {len(charts)} charts")
+        if kinds == {"completion"}:
+            charts = [plot_evaluation(results, out / "evaluation_chamfer_l1_mm.png", "chamfer_l1_mm")]
+        else:
+            charts = [plot_evaluation(results, out / f"evaluation_precision{k}.png", f"precision@{k}")
+                      for k in config.top_k]
+            charts += [plot_evaluation(results, out / f"evaluation_coverage{t:g}.png", f"coverage@{t:g}")
+                       for t in config.score_thresholds]
+        print(f"wrote {out / 'evaluation.json'} and {len(charts)} chart(s)")
     return 0
 
 

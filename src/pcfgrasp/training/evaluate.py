@@ -21,6 +21,10 @@ training), broken down per category. :func:`evaluate_grasp_network` runs a netwo
   can reach when it cannot tell apart contacts closer than the radius);
 - ``views``, ``label_grasps`` and ``width_points`` (the counts behind them).
 
+:func:`evaluate_completion_network` does the same for a completion network: ``chamfer_l1_mm``, the mean L1
+Chamfer distance (PCN's CD-L1, as in training) between the completed points and the view's completion
+target, millimetres, and ``views``.
+
 Within a category the rates are micro averages (total hits over total counts); the ``unseen``, ``seen``
 and ``all`` groups are the *means over their categories* (each category weighs the same, as in the
 paper's tables). Labels are the table-free label grasps by default (as the grasp networks are trained,
@@ -48,6 +52,7 @@ from pcfgrasp.models.fast import autocast_context
 from pcfgrasp.training.dataset import TrainingSamples, ViewDataset, collate_views
 from pcfgrasp.training.labels import DEFAULT_LABEL_RADIUS, expand_contact_pairs, point_labels
 from pcfgrasp.training.metrics import (
+    chamfer_l1,
     grasp_coverage,
     grasp_precision,
     label_grasp_poses,
@@ -57,6 +62,7 @@ from pcfgrasp.training.metrics import (
 
 __all__ = [
     "EvalConfig",
+    "evaluate_completion_network",
     "evaluate_grasp_network",
     "format_table",
     "plot_evaluation",
@@ -267,6 +273,12 @@ def evaluate_grasp_network(
             bar.close()
         model.train(was_training)
     categories = {name: _rates(counts[name], config) for name in sorted(counts)}
+    groups = _group_rates(categories, ("views", "label_grasps", "width_points"))
+    return {"config": asdict(config), "categories": categories, "groups": groups}
+
+
+def _group_rates(categories: Mapping[str, Mapping[str, float]], counted: Sequence[str]) -> dict[str, dict]:
+    """The unseen / seen / all groups: sums of the ``counted`` keys, means over categories of the rest."""
     groups: dict[str, dict[str, float]] = {}
     for group in GROUPS:
         names = [
@@ -275,12 +287,82 @@ def evaluate_grasp_network(
         ]
         if names:
             rows = [categories[n] for n in names]
-            counted = ("views", "label_grasps", "width_points")
             groups[group] = {
                 k: float(sum(r[k] for r in rows)) if k in counted else float(np.nanmean([r[k] for r in rows]))
                 for k in rows[0]
             }
             groups[group]["categories"] = float(len(names))
+    return groups
+
+
+def evaluate_completion_network(
+    model: nn.Module,
+    data_root: str | Path,
+    config: EvalConfig | None = None,
+    device: str | torch.device = "cpu",
+    progress: bool = False,
+) -> dict[str, Any]:
+    """L1 Chamfer distance of a completion network on a data split, per category (module docstring).
+
+    Args:
+        model: a :class:`~pcfgrasp.models.CompletionNet` taking (B, N, 3) centred camera-frame points,
+            metres, and returning (B, M, 3) completed points in the same frame.
+        data_root: a data directory with ``<split>/`` shards whose views hold completion targets.
+        config: ``split``, ``view_stride``, ``batch_size`` and ``bf16`` are used (default
+            :class:`EvalConfig`).
+        device: where the network runs.
+        progress: show a progress bar.
+
+    Returns:
+        ``{"config": ..., "categories": {category: {"views", "chamfer_l1_mm"}}, "groups": {...}}``; the
+        groups' ``chamfer_l1_mm`` is the mean over their categories.
+
+    Raises:
+        ValueError: bad ``model`` or ``config``, or no such split.
+    """
+    config = config or EvalConfig()
+    if not isinstance(config, EvalConfig):
+        raise ValueError(f"config: expected an EvalConfig, got {type(config).__name__}")
+    if not isinstance(model, nn.Module):
+        raise ValueError(
+            f"model: expected a completion network (torch.nn.Module), got {type(model).__name__}"
+        )
+    if not (Path(data_root) / config.split).is_dir():
+        raise ValueError(f"config.split: {data_root} has no {config.split!r} folder of shards")
+    dataset = ViewDataset(data_root, config.split)
+    cats = view_categories(dataset)
+    indices = strided_view_indices(dataset, config.view_stride)
+    samples = TrainingSamples(dataset, augment=None)
+    dev = torch.device(device)
+    sums: dict[str, list[float]] = {}
+    was_training = model.training
+    model.eval()
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(indices), unit="view", desc=f"evaluate {config.split}")
+    try:
+        for i in range(0, len(indices), config.batch_size):
+            chunk = indices[i : i + config.batch_size]
+            batch = collate_views([samples[j] for j in chunk]).to(dev)
+            with torch.no_grad(), autocast_context(config.bf16, dev):
+                out = model(batch.points)
+            dist = chamfer_l1(out.float(), batch.completion.float())
+            for index, d in zip(chunk, dist.tolist(), strict=True):
+                entry = sums.setdefault(cats[index], [0.0, 0.0])
+                entry[0] += 1.0
+                entry[1] += d
+            if bar is not None:
+                bar.update(len(chunk))
+    finally:
+        if bar is not None:
+            bar.close()
+        model.train(was_training)
+    categories = {
+        name: {"views": n, "chamfer_l1_mm": 1000.0 * total / n} for name, (n, total) in sorted(sums.items())
+    }
+    groups = _group_rates(categories, ("views",))
     return {"config": asdict(config), "categories": categories, "groups": groups}
 
 
@@ -344,7 +426,7 @@ def format_table(results: Mapping[str, Mapping[str, Any]], metrics: Sequence[str
     metrics = list(metrics) if metrics else [
         k
         for k in next(iter(first["groups"].values()))
-        if k.startswith(("precision@", "coverage@", "width_acc", "width_cons"))
+        if k.startswith(("precision@", "coverage@", "width_acc", "width_cons", "chamfer"))
     ]
     groups = [g for g in GROUPS if g in first["groups"]]
     head = ["network", *(f"{g} {m}" for g in groups for m in metrics)]

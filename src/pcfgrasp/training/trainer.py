@@ -44,6 +44,7 @@ import json
 import math
 import sys
 import time
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -75,7 +76,7 @@ from pcfgrasp.training.labels import expand_contact_pairs, point_labels
 from pcfgrasp.training.losses import grasp_losses
 from pcfgrasp.training.metrics import batch_grasp_metrics, chamfer_l1, width_bin_counts
 
-__all__ = ["TrainResult", "Trainer", "plot_curves", "train"]
+__all__ = ["TrainResult", "Trainer", "plot_comparison", "plot_curves", "train"]
 
 
 @dataclass
@@ -343,6 +344,59 @@ def plot_curves(run_dir: str | Path, path: str | Path | None = None) -> Path | N
     fig.savefig(tmp, dpi=100)
     plt.close(fig)
     tmp.replace(out)
+    return out
+
+
+def plot_comparison(
+    runs: Mapping[str, str | Path],
+    path: str | Path,
+    metrics: Sequence[str] = ("precision", "coverage", "width_accuracy", "loss_total"),
+) -> Path:
+    """Draw the validation curves of several runs side by side: one panel per metric, one line per run.
+
+    Args:
+        runs: ``{label: run directory}``, each with a ``val.csv`` (the run's own, or a packed copy's).
+        path: the PNG to write.
+        metrics: ``val.csv`` columns to draw against the optimiser step (a run without one is skipped in
+            that panel).
+
+    Returns:
+        ``path``.
+
+    Raises:
+        ValueError: no runs, a run without ``val.csv`` rows, or a metric that no run has.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    if not runs:
+        raise ValueError("runs: expected at least one run directory")
+    rows = {}
+    for label, run in runs.items():
+        rows[label] = _read_csv(Path(run) / "val.csv")
+        if not rows[label]:
+            raise ValueError(f"runs: {run} has no validation rows (val.csv)")
+    metrics = list(metrics)
+    for key in metrics:
+        if not any(key in r[0] for r in rows.values()):
+            raise ValueError(f"metrics: no run has the validation column {key!r}")
+    fig, axes = plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics), 3.8), squeeze=False)
+    for ax, key in zip(axes[0], metrics, strict=True):
+        for label, val in rows.items():
+            if key in val[0]:
+                ax.plot([r["step"] for r in val], [r.get(key, math.nan) for r in val], "o-", ms=3,
+                        label=label)
+        ax.set_xlabel("step")
+        ax.set_title(f"val {key}")
+        ax.grid(alpha=0.3)
+        ax.legend()
+    fig.tight_layout()
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
     return out
 
 
