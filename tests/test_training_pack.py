@@ -8,7 +8,7 @@ from safetensors.torch import load_file
 
 from _helpers import tiny_completion, tiny_config, tiny_data
 from pcfgrasp.cli import main
-from pcfgrasp.models import build_model, save_model
+from pcfgrasp.models import build_model, load_model, save_model
 from pcfgrasp.training.checkpoint import pack_run, unpack_run
 from pcfgrasp.training.config import ScheduleConfig
 from pcfgrasp.training.trainer import train
@@ -49,8 +49,13 @@ def test_packed_run_resumes_exactly_like_the_straight_run(data, completion_file,
     assert set(weights) == {k for k in full if not k.startswith("completion.")}
     assert (packed / "train.csv").is_file() and (packed / "val.csv").is_file()
     # unpack without --completion finds the completion file named in the packed train_config.yaml
+    best = load_file(str(packed / "best" / "model.safetensors"))
+    assert best and not any(k.startswith("completion.") for k in best)
+    assert not (packed / "best" / "optimizer.safetensors").exists()  # best/ is not resumed from
     assert main(["train", "unpack", str(packed), str(tmp_path / "c")]) == 0
     _same_files(tmp_path / "b" / "last", tmp_path / "c" / "last")
+    _same_files(tmp_path / "b" / "best", tmp_path / "c" / "best", names=("model.safetensors",))
+    assert load_model(tmp_path / "c" / "best").config == load_model(tmp_path / "b" / "best").config
     resumed = train(tiny_config("grasp", data, tmp_path / "c", max_steps=7, **common), resume=True)
     assert resumed.step == 7
     _same_files(tmp_path / "a" / "last", tmp_path / "c" / "last")
@@ -70,7 +75,7 @@ def test_unpack_checks_the_completion_weights(data, completion_file, tmp_path, c
     with pytest.raises(ValueError, match=r"SHA-256 differs"):
         unpack_run(packed, tmp_path / "u2", other)
     unpack_run(packed, tmp_path / "u3", completion_file)
-    with pytest.raises(FileExistsError, match=r"out: "):
+    with pytest.raises(FileExistsError, match=r"out: .*already holds"):
         unpack_run(packed, tmp_path / "u3", completion_file)
     with pytest.raises(ValueError, match=r"dest: .*the run itself"):
         pack_run(run, run)

@@ -18,6 +18,9 @@ flushed to disk), then moved into place with ``os.replace``: an existing checkpo
 :func:`pcfgrasp.models.pretrained.find_checkpoint` falls back to the latter after a crash between the
 two renames. Single files (YAML configs, CSV rewrites) use :func:`atomic_write_text` (temporary file +
 ``os.replace``). The file names are :mod:`pcfgrasp.models.pretrained`'s.
+
+:func:`pack_run` / :func:`unpack_run` turn a run into a portable copy without the frozen completion
+network's weights (for committing a run that is trained over several sessions) and back.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -151,6 +155,31 @@ def _unwrap(model: nn.Module) -> nn.Module:
     return model.module if hasattr(model, "module") and isinstance(model.module, nn.Module) else model
 
 
+def _write_dir_atomically(directory: Path, fill: Callable[[Path], None]) -> Path:
+    """Fill a temporary directory next to ``directory`` with ``fill(tmp)``, then move it into place."""
+    directory.parent.mkdir(parents=True, exist_ok=True)
+    tmp = directory.with_name(f".{directory.name}.tmp-{os.getpid()}")
+    old = directory.with_name(f".{directory.name}.old-{os.getpid()}")
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    try:
+        tmp.mkdir()
+        fill(tmp)
+        for f in tmp.iterdir():
+            _fsync(f)
+        _fsync(tmp)
+        if directory.exists():
+            os.replace(directory, old)
+        os.replace(tmp, directory)
+        _fsync(directory.parent)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp)
+    if old.exists():
+        shutil.rmtree(old)
+    return directory
+
+
 def save_checkpoint(
     directory: str | Path,
     model: nn.Module,
@@ -172,13 +201,7 @@ def save_checkpoint(
     Returns:
         ``directory``.
     """
-    directory = Path(directory)
-    directory.parent.mkdir(parents=True, exist_ok=True)
-    tmp = directory.with_name(f".{directory.name}.tmp-{os.getpid()}")
-    old = directory.with_name(f".{directory.name}.old-{os.getpid()}")
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    try:
+    def fill(tmp: Path) -> None:
         save_model(_unwrap(model), tmp)
         tensors, optim_meta = optimizer_state_to_tensors(optimizer.state_dict())
         save_file(tensors, str(tmp / OPTIMIZER_FILE), metadata={"format": CHECKPOINT_FORMAT})
@@ -193,19 +216,8 @@ def save_checkpoint(
         }
         (tmp / STATE_FILE).write_text(json.dumps(payload, indent=1) + "\n")
         (tmp / TRAIN_CONFIG_FILE).write_text(train_config.to_yaml())
-        for f in tmp.iterdir():
-            _fsync(f)
-        _fsync(tmp)
-        if directory.exists():
-            os.replace(directory, old)
-        os.replace(tmp, directory)
-        _fsync(directory.parent)
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp)
-    if old.exists():
-        shutil.rmtree(old)
-    return directory
+
+    return _write_dir_atomically(Path(directory), fill)
 
 
 def load_checkpoint(
@@ -278,30 +290,6 @@ def _completion_digest(tensors: dict[str, torch.Tensor]) -> str:
     return h.hexdigest()
 
 
-def _write_dir_atomically(directory: Path, fill: Any) -> Path:
-    """Fill a temporary directory next to ``directory`` with ``fill(tmp)``, then move it into place."""
-    directory.parent.mkdir(parents=True, exist_ok=True)
-    tmp = directory.with_name(f".{directory.name}.tmp-{os.getpid()}")
-    old = directory.with_name(f".{directory.name}.old-{os.getpid()}")
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    try:
-        tmp.mkdir()
-        fill(tmp)
-        for f in tmp.iterdir():
-            _fsync(f)
-        if directory.exists():
-            os.replace(directory, old)
-        os.replace(tmp, directory)
-        _fsync(directory.parent)
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp)
-    if old.exists():
-        shutil.rmtree(old)
-    return directory
-
-
 def _checkpoint_of(run: Path) -> Path:
     if is_checkpoint(run):
         return run
@@ -310,28 +298,8 @@ def _checkpoint_of(run: Path) -> Path:
     raise FileNotFoundError(f"run: no training checkpoint at {run} or {run / 'last'}")
 
 
-def pack_run(run: str | Path, dest: str | Path) -> Path:
-    """A portable, resumable copy of a training run without the frozen completion network's weights.
-
-    A grasp network's training checkpoint holds its frozen completion network (2.3 M parameters, 9 MB of
-    the pcf run's 16 MB). The packed copy drops those tensors and records their SHA-256 instead, so that a
-    run can be committed next to the one completion file it shares with others and continued on any
-    machine: :func:`unpack_run` puts the completion weights back (checked against the digest), then
-    ``pcfgrasp train grasp CONFIG --out RUN --resume`` continues the schedule exactly.
-
-    Args:
-        run: a run directory (its ``last/`` is packed) or a checkpoint directory.
-        dest: the packed run directory: ``dest/last/`` (model without ``completion.*`` tensors, optimiser,
-            state, configs) and the run's ``train.csv`` / ``val.csv`` / ``final.json`` where present.
-
-    Returns:
-        ``dest``.
-    """
-    run, dest = Path(run), Path(dest)
-    src = _checkpoint_of(run)
-    run_dir = src.parent if src.name in ("last", "best") else None
-    if dest.resolve() in (src.resolve(), run.resolve()):
-        raise ValueError(f"dest: {dest} is the run itself; pack into another directory")
+def _pack_checkpoint(src: Path, dest: Path, skip: tuple[str, ...] = ()) -> None:
+    """Copy the checkpoint ``src`` to ``dest`` without its ``completion.*`` tensors (their digest kept)."""
     with safe_open(str(src / MODEL_FILE), framework="pt") as fh:
         metadata = dict(fh.metadata() or {})
     weights = load_file(str(src / MODEL_FILE), device="cpu")
@@ -343,40 +311,16 @@ def pack_run(run: str | Path, dest: str | Path) -> Path:
     def fill(tmp: Path) -> None:
         save_file(own, str(tmp / MODEL_FILE), metadata=metadata)
         for f in src.iterdir():
-            if f.is_file() and f.name != MODEL_FILE:
+            if f.is_file() and f.name != MODEL_FILE and f.name not in skip:
                 shutil.copy2(f, tmp / f.name)
 
-    dest.mkdir(parents=True, exist_ok=True)
-    _write_dir_atomically(dest / "last", fill)
-    for name in _RUN_LOGS:
-        if run_dir is not None and (run_dir / name).is_file():
-            shutil.copy2(run_dir / name, dest / name)
-    return dest
+    _write_dir_atomically(dest, fill)
 
 
-def unpack_run(packed: str | Path, out: str | Path, completion: str | Path | None = None) -> Path:
-    """Restore a run packed by :func:`pack_run` into ``out`` (``out/last/`` and the logs), ready to resume.
-
-    Args:
-        packed: the packed run directory.
-        out: the run directory to create (``out/last`` must not exist yet).
-        completion: the completion weights the run was trained with (a completion checkpoint, run
-            directory or ``.safetensors`` file); required when the packed network had a completion
-            network, and checked against the digest recorded when packing.
-
-    Returns:
-        ``out``.
-
-    Raises:
-        FileExistsError: ``out`` already holds a checkpoint.
-        ValueError: ``completion`` is missing or holds other weights than the run was trained with.
-    """
+def _unpack_checkpoint(src: Path, dest: Path, completion: str | Path | None, packed: Path) -> None:
+    """Copy the packed checkpoint ``src`` to ``dest`` with the completion tensors put back (checked)."""
     from pcfgrasp.models.pretrained import resolve_model_checkpoint
 
-    packed, out = Path(packed), Path(out)
-    src = _checkpoint_of(packed)
-    if (out / "last").exists():
-        raise FileExistsError(f"out: {out / 'last'} exists; unpack into a new run directory")
     with safe_open(str(src / MODEL_FILE), framework="pt") as fh:
         metadata = dict(fh.metadata() or {})
     weights = load_file(str(src / MODEL_FILE), device="cpu")
@@ -404,8 +348,73 @@ def unpack_run(packed: str | Path, out: str | Path, completion: str | Path | Non
             if f.is_file() and f.name != MODEL_FILE:
                 shutil.copy2(f, tmp / f.name)
 
+    _write_dir_atomically(dest, fill)
+
+
+def pack_run(run: str | Path, dest: str | Path) -> Path:
+    """A portable, resumable copy of a training run without the frozen completion network's weights.
+
+    A grasp network's training checkpoint holds its frozen completion network (2.3 M parameters, 9 MB of
+    the pcf run's 16 MB). The packed copy drops those tensors and records their SHA-256 instead, so that a
+    run can be committed next to the one completion file it shares with others and continued on any
+    machine: :func:`unpack_run` puts the completion weights back (checked against the digest), then
+    ``pcfgrasp train grasp CONFIG --out RUN --resume`` continues the schedule exactly.
+
+    Args:
+        run: a run directory (its ``last/`` is packed) or a checkpoint directory.
+        dest: the packed run directory: ``dest/last/`` (model without ``completion.*`` tensors, optimiser,
+            state, configs), ``dest/best/`` when the run has one (the best network so far and its state,
+            without the optimiser: it is not resumed from) and the run's ``train.csv`` / ``val.csv`` /
+            ``final.json`` where present.
+
+    Returns:
+        ``dest``.
+    """
+    run, dest = Path(run), Path(dest)
+    src = _checkpoint_of(run)
+    run_dir = src.parent if src.name in ("last", "best") else None
+    if dest.resolve() in (src.resolve(), run.resolve()):
+        raise ValueError(f"dest: {dest} is the run itself; pack into another directory")
+    dest.mkdir(parents=True, exist_ok=True)
+    _pack_checkpoint(src, dest / "last")
+    best = run_dir / "best" if run_dir is not None else None
+    if best is not None and (best / MODEL_FILE).is_file() and src.name == "last":
+        _pack_checkpoint(best, dest / "best", skip=(OPTIMIZER_FILE,))
+    for name in _RUN_LOGS:
+        if run_dir is not None and (run_dir / name).is_file():
+            shutil.copy2(run_dir / name, dest / name)
+    return dest
+
+
+def unpack_run(packed: str | Path, out: str | Path, completion: str | Path | None = None) -> Path:
+    """Restore a run packed by :func:`pack_run` into ``out``, ready to resume.
+
+    ``out/last/`` becomes the complete checkpoint again; ``out/best/`` (when packed) the best network with
+    its state but no optimiser (``pcfgrasp train evaluate out/best``, ``pcfgrasp train export out/best``).
+
+    Args:
+        packed: the packed run directory.
+        out: the run directory to create (``out/last`` must not exist yet).
+        completion: the completion weights the run was trained with (a completion checkpoint, run
+            directory or ``.safetensors`` file); required when the packed network had a completion
+            network, and checked against the digest recorded when packing.
+
+    Returns:
+        ``out``.
+
+    Raises:
+        FileExistsError: ``out`` already holds a checkpoint.
+        ValueError: ``completion`` is missing or holds other weights than the run was trained with.
+    """
+    packed, out = Path(packed), Path(out)
+    src = _checkpoint_of(packed)
+    if (out / "last").exists() or (out / "best").exists():
+        raise FileExistsError(f"out: {out} already holds a last/ or best/ checkpoint; unpack into a new run "
+                              f"directory")
     out.mkdir(parents=True, exist_ok=True)
-    _write_dir_atomically(out / "last", fill)
+    _unpack_checkpoint(src, out / "last", completion, packed)
+    if (packed / "best" / MODEL_FILE).is_file():
+        _unpack_checkpoint(packed / "best", out / "best", completion, packed)
     for name in _RUN_LOGS:
         if (packed / name).is_file():
             shutil.copy2(packed / name, out / name)

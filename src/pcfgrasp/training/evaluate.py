@@ -177,6 +177,18 @@ def _rates(counts: Mapping[str, float], config: EvalConfig) -> dict[str, float]:
     return out
 
 
+def _checked(model: object, data_root: str | Path, config: EvalConfig | None, kind: str) -> EvalConfig:
+    """The config (default :class:`EvalConfig`) after checking the arguments of an evaluation."""
+    config = config or EvalConfig()
+    if not isinstance(config, EvalConfig):
+        raise ValueError(f"config: expected an EvalConfig, got {type(config).__name__}")
+    if not isinstance(model, nn.Module):
+        raise ValueError(f"model: expected a {kind} network (torch.nn.Module), got {type(model).__name__}")
+    if not (Path(data_root) / config.split).is_dir():
+        raise ValueError(f"config.split: {data_root} has no {config.split!r} folder of shards")
+    return config
+
+
 def evaluate_grasp_network(
     model: nn.Module,
     data_root: str | Path,
@@ -203,13 +215,7 @@ def evaluate_grasp_network(
     Raises:
         ValueError: bad ``model`` or ``config``, or no such split.
     """
-    config = config or EvalConfig()
-    if not isinstance(config, EvalConfig):
-        raise ValueError(f"config: expected an EvalConfig, got {type(config).__name__}")
-    if not isinstance(model, nn.Module):
-        raise ValueError(f"model: expected a grasp network (torch.nn.Module), got {type(model).__name__}")
-    if not (Path(data_root) / config.split).is_dir():
-        raise ValueError(f"config.split: {data_root} has no {config.split!r} folder of shards")
+    config = _checked(model, data_root, config, "grasp")
     dataset = ViewDataset(data_root, config.split, table_free=config.table_free)
     cats = view_categories(dataset)
     indices = strided_view_indices(dataset, config.view_stride)
@@ -320,15 +326,7 @@ def evaluate_completion_network(
     Raises:
         ValueError: bad ``model`` or ``config``, or no such split.
     """
-    config = config or EvalConfig()
-    if not isinstance(config, EvalConfig):
-        raise ValueError(f"config: expected an EvalConfig, got {type(config).__name__}")
-    if not isinstance(model, nn.Module):
-        raise ValueError(
-            f"model: expected a completion network (torch.nn.Module), got {type(model).__name__}"
-        )
-    if not (Path(data_root) / config.split).is_dir():
-        raise ValueError(f"config.split: {data_root} has no {config.split!r} folder of shards")
+    config = _checked(model, data_root, config, "completion")
     dataset = ViewDataset(data_root, config.split)
     cats = view_categories(dataset)
     indices = strided_view_indices(dataset, config.view_stride)
