@@ -148,6 +148,31 @@ def test_batch_sampler_order_ranks_and_resume() -> None:
         ShardBatchSampler(sizes, 0)
 
 
+def test_validation_subset_spreads_over_every_shard() -> None:
+    sizes = [48] * 10 + [30]  # eleven objects, one file each
+    n = sum(sizes)
+    starts = np.cumsum([0, *sizes])
+    first = ShardBatchSampler(sizes, 8, shuffle=False, pad=False, max_batches=5)
+    head = [i for b in _collect(first) for i in b]
+    assert head == list(range(40))  # without spread: the first shard only
+    for world in (1, 2):
+        got = []
+        for r in range(world):
+            s = ShardBatchSampler(sizes, 8, shuffle=False, pad=False, max_batches=5, spread=True, rank=r,
+                                  world_size=world)
+            batches = _collect(s)
+            assert len(batches) == len(s) == 5 and all(len(b) == 8 for b in batches)
+            got += [i for b in batches for i in b]
+        k = 40 * world
+        assert sorted(got) == sorted(set(got)) and len(got) == k  # distinct views
+        per_shard = np.bincount(np.searchsorted(starts, got, side="right") - 1, minlength=len(sizes))
+        expected = np.array(sizes) * k / n
+        assert np.all(np.abs(per_shard - expected) <= 1)  # every shard in proportion
+    # a limit beyond the split: every view once, as without spread
+    s = ShardBatchSampler(sizes, 8, shuffle=False, pad=False, max_batches=1000, spread=True)
+    assert sorted(i for b in _collect(s) for i in b) == list(range(n))
+
+
 def test_collate_and_worker_independence(data) -> None:
     train = ViewDataset(data, "train")
     samples = TrainingSamples(train, AugmentConfig(), seed=0)

@@ -208,6 +208,10 @@ class ShardBatchSampler(torch.utils.data.Sampler):
             over all ranks and a possibly smaller last batch.
         start_batch: skip this many batches (resuming inside an epoch).
         max_batches: yield at most this many batches (counted from the first, before ``start_batch``).
+        spread: with ``shuffle=False`` and ``max_batches``, take the ``max_batches * batch_size *
+            world_size`` views evenly spread over the whole file order (every shard, so every object and
+            category, in proportion), instead of the first ones (the first shards only: one file per
+            object, in name order, so the first 320 views of data v2's val split were four categories).
     """
 
     def __init__(
@@ -224,6 +228,7 @@ class ShardBatchSampler(torch.utils.data.Sampler):
         pad: bool = True,
         start_batch: int = 0,
         max_batches: int | None = None,
+        spread: bool = False,
     ) -> None:
         sizes = [int(s) for s in shard_sizes]
         if not sizes or any(s < 0 for s in sizes) or sum(sizes) == 0:
@@ -252,12 +257,19 @@ class ShardBatchSampler(torch.utils.data.Sampler):
         self.pad = bool(pad)
         self.start_batch = start_batch
         self.max_batches = max_batches
+        self.spread = bool(spread)
 
     def global_order(self) -> np.ndarray:
         """The epoch's order of all view indices (before padding and dealing to ranks)."""
         starts = np.concatenate([[0], np.cumsum(self.shard_sizes)]).astype(np.int64)
         if not self.shuffle:
-            return np.arange(starts[-1], dtype=np.int64)
+            n = int(starts[-1])
+            k = None if self.max_batches is None else self.max_batches * self.batch_size * self.world_size
+            if self.spread and k is not None and k < n:
+                # k distinct views at even steps over the file order (the floor of i * n / k is strictly
+                # increasing for k < n)
+                return (np.arange(k, dtype=np.int64) * n) // k
+            return np.arange(n, dtype=np.int64)
         rng = np.random.default_rng([self.seed, self.epoch, 0x5EED])
         perm = rng.permutation(len(self.shard_sizes))
         parts = []

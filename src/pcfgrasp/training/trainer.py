@@ -661,6 +661,7 @@ class Trainer:
             world_size=self.ctx.world_size,
             pad=False,
             max_batches=c.val_max_batches,
+            spread=True,  # a val_max_batches subset spans every object of the split, not its first shards
         )
         sums: dict[str, float] = {}
         if len(sampler):
