@@ -11,7 +11,7 @@ lr: 5.0e-4                # 5x the paper's 1e-4: from scratch in a CPU budget (r
 weight_decay: 5.0e-4
 schedule: {name: cosine, warmup_steps: 500, min_lr_ratio: 0.01}
 clip_grad_norm: 5.0
-bf16: true                # 2x fp32 per core on AVX-512/AMX CPUs (docs/measurements.md: bf16 training fidelity); --no-bf16 elsewhere
+bf16: true                # 2x fp32 per core on AVX-512/AMX CPUs (docs/measurements.md, "bf16 gradients against fp32 ones"); --no-bf16 elsewhere
 compile: false            # torch.compile of the grouped MLPs: slower than eager on the 2-core CPU (docs/measurements.md: a training step's time)
 seed: 0
 workers: 0                # in-process loading: one core per run on the 2-core CPU
