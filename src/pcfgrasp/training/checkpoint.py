@@ -317,10 +317,21 @@ def _pack_checkpoint(src: Path, dest: Path, skip: tuple[str, ...] = ()) -> None:
     _write_dir_atomically(dest, fill)
 
 
-def _unpack_checkpoint(src: Path, dest: Path, completion: str | Path | None, packed: Path) -> None:
-    """Copy the packed checkpoint ``src`` to ``dest`` with the completion tensors put back (checked)."""
+def _completion_tensors(completion: str | Path) -> tuple[Path, dict[str, torch.Tensor]]:
+    """The completion network's tensors (keys without prefix) in a completion or grasp checkpoint/file."""
     from pcfgrasp.models.pretrained import resolve_model_checkpoint
 
+    path = resolve_model_checkpoint(Path(completion))
+    comp = load_file(str(path if path.suffix == ".safetensors" else path / MODEL_FILE), device="cpu")
+    if any(k.startswith(_COMPLETION) for k in comp):  # a grasp checkpoint that holds one
+        comp = {k[len(_COMPLETION):]: v for k, v in comp.items() if k.startswith(_COMPLETION)}
+    return path, comp
+
+
+def _unpack_checkpoint(
+    src: Path, dest: Path, completion: tuple[Path, dict[str, torch.Tensor]] | None, packed: Path
+) -> None:
+    """Copy the packed checkpoint ``src`` to ``dest`` with the completion tensors put back (checked)."""
     with safe_open(str(src / MODEL_FILE), framework="pt") as fh:
         metadata = dict(fh.metadata() or {})
     weights = load_file(str(src / MODEL_FILE), device="cpu")
@@ -331,10 +342,7 @@ def _unpack_checkpoint(src: Path, dest: Path, completion: str | Path | None, pac
                 f"completion: the run in {packed} was packed without its frozen completion network; pass "
                 f"the completion weights it was trained with"
             )
-        path = resolve_model_checkpoint(Path(completion))
-        comp = load_file(str(path if path.suffix == ".safetensors" else path / MODEL_FILE), device="cpu")
-        if any(k.startswith(_COMPLETION) for k in comp):  # a grasp checkpoint that holds one
-            comp = {k[len(_COMPLETION):]: v for k, v in comp.items() if k.startswith(_COMPLETION)}
+        path, comp = completion
         if _completion_digest(comp) != digest:
             raise ValueError(
                 f"completion: {path} holds other weights than the completion network this run was "
@@ -411,10 +419,11 @@ def unpack_run(packed: str | Path, out: str | Path, completion: str | Path | Non
     if (out / "last").exists() or (out / "best").exists():
         raise FileExistsError(f"out: {out} already holds a last/ or best/ checkpoint; unpack into a new run "
                               f"directory")
+    comp = _completion_tensors(completion) if completion is not None else None  # read once for both
     out.mkdir(parents=True, exist_ok=True)
-    _unpack_checkpoint(src, out / "last", completion, packed)
+    _unpack_checkpoint(src, out / "last", comp, packed)
     if (packed / "best" / MODEL_FILE).is_file():
-        _unpack_checkpoint(packed / "best", out / "best", completion, packed)
+        _unpack_checkpoint(packed / "best", out / "best", comp, packed)
     for name in _RUN_LOGS:
         if (packed / name).is_file():
             shutil.copy2(packed / name, out / name)
