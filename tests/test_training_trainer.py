@@ -3,6 +3,8 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
+import os
+import signal
 
 import pytest
 import torch
@@ -155,6 +157,97 @@ def test_max_minutes_stops_validates_and_resumes(data, completion_run, tmp_path)
     assert res2.step == 3
     with pytest.raises(ValueError, match="max_minutes"):
         cfg.replace(max_minutes=0)
+
+
+def _signal_after(monkeypatch, step: int, signum: int = signal.SIGTERM, times: int = 1) -> None:
+    """Make the real signal arrive (``times`` times) right after training step ``step``."""
+    original = Trainer.train_step
+
+    def step_then_signal(self, batch):
+        out = original(self, batch)
+        if self.state.step + 1 == step:  # train_step runs before the loop counts the step
+            for _ in range(times):
+                os.kill(os.getpid(), signum)
+        return out
+
+    monkeypatch.setattr(Trainer, "train_step", step_then_signal)
+
+
+@pytest.mark.slow
+def test_sigterm_stops_saves_and_resumes_exactly(data, completion_run, tmp_path, monkeypatch, capsys) -> None:
+    """A SIGTERM mid-epoch stops after that step, saves last without validating, restores the process's
+    handler, and --resume continues bit for bit like an uninterrupted run."""
+    common = dict(completion_checkpoint=str(completion_run), epochs=3, val_max_batches=1)
+    straight = train(tiny_config("grasp", data, tmp_path / "a", max_steps=7, **common))
+    before = signal.getsignal(signal.SIGTERM)
+    with monkeypatch.context() as m:
+        _signal_after(m, 4)
+        stopped = train(tiny_config("grasp", data, tmp_path / "b", max_steps=7, **common))
+    assert stopped.step == 4 and stopped.stopped_by == "SIGTERM"
+    assert "SIGTERM: stopped at step 4" in capsys.readouterr().err
+    assert [r["step"] for r in stopped.history] == [3]  # the epoch-end validation only, none at the stop
+    assert json.loads((tmp_path / "b" / "final.json").read_text())["stopped_by"] == "SIGTERM"
+    assert signal.getsignal(signal.SIGTERM) is before
+    resumed = train(tiny_config("grasp", data, tmp_path / "b", max_steps=7, **common), resume=True)
+    assert resumed.step == straight.step == 7 and resumed.stopped_by is None
+    for name in ("model.safetensors", "optimizer.safetensors"):
+        a = load_file(str(tmp_path / "a" / "last" / name))
+        b = load_file(str(tmp_path / "b" / "last" / name))
+        for k in a:
+            assert torch.equal(a[k], b[k]), (name, k)
+
+
+def test_signal_cli_exit_status_second_sigint_and_opt_out(
+    data, completion_run, tmp_path, monkeypatch, capsys
+) -> None:
+    quick = dict(completion_checkpoint=str(completion_run), epochs=3, val_max_batches=1)
+    path = tmp_path / "grasp.yaml"
+    path.write_text(tiny_config("grasp", data, tmp_path / "cli", **quick).to_yaml())
+    with monkeypatch.context() as m:
+        _signal_after(m, 2)
+        assert main(["train", "grasp", str(path)]) == 128 + signal.SIGTERM
+    assert "stopped by SIGTERM" in capsys.readouterr().out
+    assert json.loads((tmp_path / "cli" / "last" / "state.json").read_text())["trainer"]["step"] == 2
+    # a second Ctrl-C aborts at once (KeyboardInterrupt), after putting the old handler back
+    with monkeypatch.context() as m:
+        _signal_after(m, 2, signal.SIGINT, times=2)
+        with pytest.raises(KeyboardInterrupt):
+            train(tiny_config("grasp", data, tmp_path / "ki", **quick))
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    # stop_on_signal=False leaves the handlers alone: the test's own handler sees the signal
+    seen: list[int] = []
+    handler = signal.signal(signal.SIGTERM, lambda signum, frame: seen.append(signum))
+    try:
+        with monkeypatch.context() as m:
+            _signal_after(m, 1)
+            cfg = tiny_config("grasp", data, tmp_path / "off", max_steps=2, stop_on_signal=False, **quick)
+            res = train(cfg)
+    finally:
+        signal.signal(signal.SIGTERM, handler)
+    assert res.step == 2 and res.stopped_by is None and seen == [signal.SIGTERM]
+    with pytest.raises(ValueError, match="stop_on_signal"):
+        tiny_config("grasp", data, tmp_path / "x", stop_on_signal="yes")
+
+
+class _HandlerReport(torch.utils.data.Dataset):
+    """Reports, from inside a data-loader worker, whether it ignores SIGTERM and SIGINT."""
+
+    def __len__(self) -> int:
+        return 1
+
+    def __getitem__(self, i: int) -> bool:
+        return all(signal.getsignal(s) == signal.SIG_IGN for s in (signal.SIGTERM, signal.SIGINT))
+
+
+def test_loader_workers_leave_stop_signals_to_the_main_process(data, completion_run, tmp_path) -> None:
+    cfg = tiny_config("grasp", data, tmp_path / "w", workers=1, max_steps=1,
+                      completion_checkpoint=str(completion_run))
+    for stop_on_signal, ignored in ((True, True), (False, False)):
+        t = Trainer(cfg.replace(stop_on_signal=stop_on_signal))
+        loader = t._loader(t.train_samples, t._train_sampler(0, 0))
+        probe = torch.utils.data.DataLoader(_HandlerReport(), batch_size=None, num_workers=1,
+                                            worker_init_fn=loader.worker_init_fn)
+        assert list(probe) == [ignored]
 
 
 def test_init_from_copies_trained_weights_with_a_fresh_optimiser(data, completion_run, tmp_path) -> None:

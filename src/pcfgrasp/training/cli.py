@@ -19,12 +19,15 @@ Usage::
                                       # data, completion, grasp networks in resumable time-boxed calls
 
 ``CONFIG`` is a YAML file or a packaged config name (``completion_compact``, ``compact_pcf``, ...).
+A first SIGTERM or Ctrl-C stops a training run after the current step and saves ``last`` (exit status
+128 + the signal's number; continue with ``--resume``); a second one aborts.
 Data-parallel: ``torchrun --nproc_per_node=N -m pcfgrasp train ...`` (``--batch-size`` is per process).
 """
 
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from typing import Any
 
@@ -309,10 +312,13 @@ def _run(args: argparse.Namespace) -> int:
             f"best {best['metric']} {best['value']:.5g} at step {best['step']}" if best else "no validation"
         )
         sps = f", {result.samples_per_second:.2f} views/s" if result.samples_per_second else ""
+        stop = f", stopped by {result.stopped_by}" if result.stopped_by else ""
         print(
-            f"{config.stage} {config.name}: {result.step} steps, {result.epoch} epochs, {best_txt}{sps}; "
-            f"checkpoints in {result.out_dir}"
+            f"{config.stage} {config.name}: {result.step} steps, {result.epoch} epochs, {best_txt}{sps}"
+            f"{stop}; checkpoints in {result.out_dir}"
         )
+    if result.stopped_by not in (None, "max_minutes"):  # the shell's code for "terminated by signal N"
+        return 128 + int(signal.Signals[result.stopped_by])
     return 0
 
 

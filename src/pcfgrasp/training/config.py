@@ -324,6 +324,11 @@ class TrainConfig:
         tensorboard: also log to TensorBoard (when the ``tensorboard`` package is installed).
         progress: show a progress bar (tqdm) on the main process.
         plot: write ``curves.png`` at the end.
+        stop_on_signal: while :meth:`~pcfgrasp.training.trainer.Trainer.run` trains (in the main
+            thread), the first SIGTERM or SIGINT (Ctrl-C; a cluster's pre-emption or time limit) stops
+            the run after the current step and saves ``last`` without a final validation, so that it
+            finishes within a batch scheduler's grace period; ``--resume`` continues it as if it had
+            not stopped. A second signal aborts at once. False: leave the process's signal handlers alone.
     """
 
     stage: str
@@ -364,6 +369,7 @@ class TrainConfig:
     tensorboard: bool = True
     progress: bool = True
     plot: bool = True
+    stop_on_signal: bool = True
 
     def __post_init__(self) -> None:
         check_choice(self.stage, "stage", STAGES)
@@ -450,7 +456,7 @@ class TrainConfig:
         check_choice(self.best_mode, "best_mode", _MODES)
         check_int(self.log_every, "log_every")
         check_int(self.checkpoint_every, "checkpoint_every", 0)
-        for name in ("tensorboard", "progress", "plot"):
+        for name in ("tensorboard", "progress", "plot", "stop_on_signal"):
             _bool(getattr(self, name), name)
 
     # ------------------------------------------------------------------------------------ derived

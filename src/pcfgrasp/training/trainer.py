@@ -42,7 +42,10 @@ import csv
 import dataclasses
 import json
 import math
+import os
+import signal
 import sys
+import threading
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -95,6 +98,8 @@ class TrainResult:
             data loading included), or None if no step ran.
         digests: :func:`~pcfgrasp.training.distributed.state_digest` of every rank's network at the end.
         rank: the rank of the process that returns this result (0 for a single process).
+        stopped_by: why the run stopped before its end: ``"max_minutes"``, a signal's name
+            (``"SIGTERM"``, ``"SIGINT"``; :attr:`TrainConfig.stop_on_signal`), or None.
     """
 
     out_dir: Path
@@ -107,6 +112,56 @@ class TrainResult:
     samples_per_second: float | None
     digests: list[str] = field(default_factory=list)
     rank: int = 0
+    stopped_by: str | None = None
+
+
+def _ignore_stop_signals(worker_id: int) -> None:
+    """Data-loader workers ignore SIGTERM / SIGINT: Ctrl-C and a batch scheduler signal the whole process
+    group, and a worker that died of it would break the main process's orderly stop (the workers end
+    when the main process's loader does, or when it dies)."""
+    for sig in _StopSignals.SIGNALS:
+        signal.signal(sig, signal.SIG_IGN)
+
+
+class _StopSignals:
+    """Turns the first SIGTERM / SIGINT into a stop request (``TrainConfig.stop_on_signal``).
+
+    A context manager: while it is entered, :attr:`signum` is None until a signal arrives; a second one
+    restores the previous handlers and is delivered again (SIGINT: ``KeyboardInterrupt``). Signal handlers
+    can only be set in the main thread; elsewhere (or with ``enabled=False``) it does nothing.
+    """
+
+    SIGNALS = (signal.SIGTERM, signal.SIGINT)
+
+    def __init__(self, enabled: bool) -> None:
+        self.enabled = enabled and threading.current_thread() is threading.main_thread()
+        self.signum: int | None = None
+        self._previous: dict[int, Any] = {}
+
+    def __enter__(self) -> _StopSignals:
+        if self.enabled:
+            for sig in self.SIGNALS:
+                self._previous[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, signal.SIG_DFL if handler is None else handler)
+        self._previous.clear()
+
+    def _handle(self, signum: int, frame: object) -> None:
+        if self.signum is None:
+            self.signum = signum
+            return
+        self.__exit__()
+        if signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        os.kill(os.getpid(), signum)
+
+    @property
+    def name(self) -> str | None:
+        """The first signal's name, or None."""
+        return None if self.signum is None else signal.Signals(self.signum).name
 
 
 @dataclass
@@ -613,6 +668,7 @@ class Trainer:
             prefetch_factor=2 if workers else None,
             persistent_workers=False,
             multiprocessing_context=context,
+            worker_init_fn=_ignore_stop_signals if self.config.stop_on_signal else None,
         )
 
     # ------------------------------------------------------------------------------------ steps
@@ -747,15 +803,27 @@ class Trainer:
         t_log, n_log = time.perf_counter(), 0
         acc: dict[str, float] = {}
 
+        signals = _StopSignals(c.stop_on_signal)
+        stopped_by: str | None = None
+
         def out_of_time() -> bool:
-            """``max_minutes`` reached (rank 0 decides, so that every rank stops at the same step)."""
-            if c.max_minutes is None:
-                return False
-            late = (time.perf_counter() - t_run) / 60.0 >= c.max_minutes
-            return bool(dist_utils.all_gather_objects(late, ctx)[0]) if ctx.world_size > 1 else late
+            """Stop now: ``max_minutes`` reached (rank 0 decides) or a stop signal on any rank, so that
+            every rank stops at the same step. Sets ``stopped_by``. Every call trains at least one step."""
+            nonlocal stopped_by
+            if stopped_by is not None:
+                return True
+            late = c.max_minutes is not None and (time.perf_counter() - t_run) / 60.0 >= c.max_minutes
+            sig = signals.name
+            if ctx.world_size > 1 and (c.max_minutes is not None or c.stop_on_signal):
+                flags = dist_utils.all_gather_objects((late, sig), ctx)
+                late = bool(flags[0][0])
+                sig = next((f[1] for f in flags if f[1] is not None), None)
+            stopped_by = sig if sig is not None else ("max_minutes" if late else None)
+            return stopped_by is not None
 
         try:
-            while st.epoch < c.epochs and st.step < end_step and not out_of_time():
+            signals.__enter__()
+            while st.epoch < c.epochs and st.step < end_step and not (steps_run and out_of_time()):
                 sampler = self._train_sampler(st.epoch, st.batch_in_epoch)
                 epoch_batches = sampler.total_batches()
                 for batch in self._loader(self.train_samples, sampler):
@@ -800,13 +868,17 @@ class Trainer:
                         self._validate_and_select(logger)
                     self._save("last")
                     saved_step = st.step
-            if st.val_step != st.step:
+            signalled = stopped_by not in (None, "max_minutes")
+            if signalled:
+                self._note(f"{stopped_by}: stopped at step {st.step}, saving last (continue with --resume)")
+            elif st.val_step != st.step:
                 self._validate_and_select(logger)
             dist_utils.average_buffers(self.net, ctx)
             digests = [str(d) for d in dist_utils.all_gather_objects(dist_utils.state_digest(self.net), ctx)]
             if saved_step != st.step:
                 self._save("last")
         finally:
+            signals.__exit__()
             if bar is not None:
                 bar.close()
             if logger is not None:
@@ -825,6 +897,7 @@ class Trainer:
             samples_per_second=sps,
             digests=digests,
             rank=ctx.rank,
+            stopped_by=stopped_by,
         )
         if main:
             summary = {
@@ -838,6 +911,7 @@ class Trainer:
                 "world_size": ctx.world_size,
                 "device": str(ctx.device),
                 "rank_digests": digests,
+                "stopped_by": stopped_by,
             }
             atomic_write_text(self.out_dir / "final.json", json.dumps(summary, indent=1) + "\n")
             if c.plot:
