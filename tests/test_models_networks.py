@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
 
 import pytest
 import torch
@@ -26,6 +27,7 @@ from pcfgrasp.models.pointnet2 import (
     set_compiled,
     set_pregroup,
 )
+from pcfgrasp.ops.ball_query import ball_query_multi
 
 VARIANTS = ("pcf", "pointnet", "on_completion")
 
@@ -149,6 +151,47 @@ def test_pcf_layer_features() -> None:
         assert (layer(pts, comp * 0.5) - f).abs().max() > 1e-3
     with pytest.raises(ValueError, match="completion"):
         layer(pts, comp[:1])
+
+
+def test_pcf_layer_support_orders() -> None:
+    """The support set is a permutation of both point sets; ``interleaved`` alternates them (equal
+    counts) or spreads them by fractional position (unequal counts)."""
+    pts, comp = _view(1), _view(1, seed=5) * 1.1
+    orders = {o: PCFLayer(PCFLayerConfig(support_order=o)) for o in ("completion_first", "original_first",
+                                                                        "interleaved")}
+    torch.testing.assert_close(orders["completion_first"].support(pts, comp), torch.cat([comp, pts], 1))
+    torch.testing.assert_close(orders["original_first"].support(pts, comp), torch.cat([pts, comp], 1))
+    mixed = orders["interleaved"].support(pts, comp)
+    torch.testing.assert_close(mixed[:, 0::2], comp)
+    torch.testing.assert_close(mixed[:, 1::2], pts)
+    # 3 original and 6 completion points: each original point between the completion points around its
+    # fractional position (1/6, 3/6, 5/6 among 1/12, 3/12, ...)
+    a = torch.arange(3, dtype=torch.float32).view(1, 3, 1).expand(1, 3, 3)
+    c = 10 + torch.arange(6, dtype=torch.float32).view(1, 6, 1).expand(1, 6, 3)
+    got = orders["interleaved"].support(a, c)[0, :, 0].tolist()
+    assert got == [10, 0, 11, 12, 1, 13, 14, 2, 15]
+
+
+def test_pcf_layer_interleaved_balls_keep_both_point_sets() -> None:
+    """Against a brute-force count: with the authors' order a ball's first hits are all completion points
+    when the completion fills it; interleaved, both sets enter in about the ball's own proportion."""
+    g = torch.Generator().manual_seed(0)
+    pts = torch.rand(1, 1024, 3, generator=g) * 0.1  # both sets fill the same 10 cm cube densely
+    comp = torch.rand(1, 1024, 3, generator=g) * 0.1
+    cfg = PCFLayerConfig()
+    for order, lo, hi in (("completion_first", 0.99, 1.0), ("interleaved", 0.4, 0.6)):
+        layer = PCFLayer(dataclasses.replace(cfg, support_order=order))
+        support = layer.support(pts, comp)
+        is_comp = torch.isin(support[0], comp[0]).all(-1)
+        groups = ball_query_multi(pts, support, cfg.radii, cfg.nsamples)
+        for r, idx in zip(cfg.radii, groups, strict=True):
+            share = float(is_comp[idx[0]].float().mean())
+            inside = (torch.cdist(pts[0], support[0]) < r).float()
+            ball = float(((inside * is_comp).sum(1) / inside.sum(1)).mean())
+            assert 0.45 < ball < 0.55  # the balls hold both sets alike
+            assert lo <= share <= hi, (order, r, share)
+    with pytest.raises(ValueError, match="support_order"):
+        PCFLayerConfig(support_order="shuffled")
 
 
 def test_bf16_gather_is_bit_exact() -> None:

@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 
@@ -52,6 +53,17 @@ def test_preset_shorthand_and_overrides() -> None:
         {"stage": "grasp", "model": {"preset": "compact", "variant": "pointnet", "head_width": 32}}
     )
     assert cfg.model == GraspNetConfig.preset("compact", "pointnet", head_width=32)
+    # a mapping for a nested config changes only the fields it names
+    mixed = TrainConfig.from_dict(
+        {"stage": "grasp", "model": {"preset": "compact", "first_layer": {"support_order": "interleaved"}}}
+    ).model
+    compact = GraspNetConfig.preset("compact", "pcf")
+    assert mixed.first_layer == dataclasses.replace(compact.first_layer, support_order="interleaved")
+    assert mixed.first_layer.nsamples == (32, 32, 64) and mixed.sa2 == compact.sa2
+    assert load_train_config("v2s_compact_pcf_interleaved").model == mixed
+    bad = {"stage": "grasp", "model": {"preset": "compact", "first_layer": {"radius": 1}}}
+    with pytest.raises(ValueError, match=r"model\.first_layer: unknown field"):
+        TrainConfig.from_dict(bad)
     comp = TrainConfig.from_dict({"stage": "completion", "model": {"preset": "paper", "num_coarse": 512}})
     assert comp.model == CompletionConfig(num_coarse=512)
     assert comp.best_metric == "chamfer_l1" and comp.best_mode == "min"

@@ -34,8 +34,8 @@ COMPLETION_BACKENDS: tuple[str, ...] = ("pcn", "foldingnet")
 SIZES: tuple[str, ...] = ("paper", "compact", "custom")
 #: The size :meth:`GraspNetConfig.preset` builds when none is named: the one that trains on a CPU.
 DEFAULT_SIZE: str = "compact"
-#: Orders of the PCF-Layer's 2048 support points.
-SUPPORT_ORDERS: tuple[str, ...] = ("completion_first", "original_first")
+#: Orders of the PCF-Layer's 2048 support points (:attr:`PCFLayerConfig.support_order`).
+SUPPORT_ORDERS: tuple[str, ...] = ("completion_first", "original_first", "interleaved")
 #: Farthest point sampling implementations of :func:`pcfgrasp.ops.farthest_point_sample`.
 FPS_MODES: tuple[str, ...] = ("exact", "fast")
 #: Sources of the width-bin logits (:attr:`GraspNetConfig.width_head`).
@@ -229,8 +229,16 @@ class PCFLayerConfig(_Serialisable):
         mlps: per-scale widths. The authors' code uses (64, 96, 128) for the last scale where the paper's
             text says (64, 64, 128); both give 320 channels. We follow the code (METHOD.md 1.5).
         support_order: order of the concatenated support set. The ball query keeps the first
-            ``nsample`` neighbours in index order, so this matters: ``"completion_first"`` is the authors'
-            ``cat((coarse, points))``.
+            ``nsample`` neighbours in index order, so this decides which points the layer sees:
+            ``"completion_first"`` is the authors' ``cat((coarse, points))``, and with it the balls' first
+            ``nsample`` hits are nearly all completion points (97.5 / 99.8 / 100 % at the three radii on v2's
+            val views, where the balls hold 45-51 % completion points), so the observed points enter the
+            layer only as the ball centres; ``"original_first"`` is the reverse (0 %).
+            ``"interleaved"`` (beyond the paper and the authors' code) merges the two sets by their
+            relative position in each (completion and original points alternate when both have the
+            same count), so every ball keeps both in about the proportion it holds them (47.5 / 52.0 /
+            51.2 %): the layer sees the observed surface and the completed shape. (Measured:
+            ``docs/measurements.md``, "The PCF-Layer's support order".)
     """
 
     radii: tuple[float, ...] = (0.04, 0.08, 0.16)

@@ -7,10 +7,14 @@ shared MLP (Linear + BatchNorm + ReLU per layer; (32, 32, 64), (64, 64, 128), (6
 over the neighbours. The scales are concatenated: a 320-d feature per original point.
 
 The support set has no features of its own: only relative coordinates enter the MLPs, so the feature
-describes the local shape of the (completed) object around each observed point.
+describes the local shape of the (completed) object around each observed point. Which support points a
+ball keeps depends on their order (the ball query keeps the first ``K_s`` hits by index):
+:attr:`~pcfgrasp.models.config.PCFLayerConfig.support_order`.
 """
 
 from __future__ import annotations
+
+import functools
 
 import torch
 from torch import nn
@@ -19,6 +23,19 @@ from pcfgrasp.models.config import PCFLayerConfig
 from pcfgrasp.models.pointnet2 import SetAbstractionMSG, _check_points
 
 __all__ = ["PCFLayer"]
+
+
+@functools.lru_cache(maxsize=16)
+def _interleave_order(m: int, n: int) -> torch.Tensor:
+    """``(m + n,)`` permutation of ``cat(first (m), second (n))`` that merges the two by fractional
+    position ``(i + 0.5) / size`` (stable: the first set wins ties)."""
+    first = (torch.arange(m, dtype=torch.float64) + 0.5) / m
+    second = (torch.arange(n, dtype=torch.float64) + 0.5) / n
+    return torch.sort(torch.cat([first, second]), stable=True).indices
+
+
+def _interleave(m: int, n: int, device: torch.device) -> torch.Tensor:
+    return _interleave_order(m, n).to(device)
 
 
 class PCFLayer(nn.Module):
@@ -44,10 +61,20 @@ class PCFLayer(nn.Module):
         self.out_channels = self.msg.out_channels
 
     def support(self, points: torch.Tensor, completion: torch.Tensor) -> torch.Tensor:
-        """The concatenated support set ``(B, N + M, 3)`` in :attr:`config.support_order`."""
-        if self.config.support_order == "completion_first":
-            return torch.cat([completion.to(points.dtype), points], dim=1)
-        return torch.cat([points, completion.to(points.dtype)], dim=1)
+        """The concatenated support set ``(B, N + M, 3)`` in :attr:`config.support_order`.
+
+        ``"interleaved"`` orders the points by their fractional position in their own set,
+        ``(i + 0.5) / N`` for original point ``i`` and ``(j + 0.5) / M`` for completion point ``j``
+        (completion first on ties): with ``N == M`` the two alternate, completion point first.
+        """
+        completion = completion.to(points.dtype)
+        order = self.config.support_order
+        if order == "completion_first":
+            return torch.cat([completion, points], dim=1)
+        if order == "original_first":
+            return torch.cat([points, completion], dim=1)
+        merged = torch.cat([completion, points], dim=1)
+        return merged[:, _interleave(completion.shape[1], points.shape[1], points.device)]
 
     def forward(self, points: torch.Tensor, completion: torch.Tensor) -> torch.Tensor:
         """Shape features of the original points.

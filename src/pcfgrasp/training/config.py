@@ -17,7 +17,8 @@ The ``model`` entry of a YAML file is either a complete network config (as writt
     model: {preset: compact, variant: pcf}            # grasp stage: GraspNetConfig.preset(...)
     model: {preset: compact, backend: pcn}            # completion stage: CompletionConfig (halved)
 
-with further network fields as overrides. Packaged configs (``src/pcfgrasp/configs/*.yaml``) are found
+with further network fields as overrides; a mapping for a nested config changes only the fields it names
+(``first_layer: {support_order: interleaved}`` keeps the preset's radii and widths). Packaged configs (``src/pcfgrasp/configs/*.yaml``) are found
 by name with :func:`load_train_config` (``"compact_pcf"``, ``"completion_compact"``, ...).
 
 Learning-rate schedules (per optimiser step, :func:`lr_factor`):
@@ -590,7 +591,18 @@ def _model_from_dict(stage: str, data: dict[str, Any]) -> GraspNetConfig | Compl
     if unknown:
         raise ValueError(f"model: unknown field(s) {', '.join(unknown)} for GraspNetConfig")
     variant = data.pop("variant", "pcf")
-    return GraspNetConfig.preset(preset, variant, **data)
+    base = GraspNetConfig.preset(preset, variant)
+    for name, value in list(data.items()):  # a mapping for a nested config changes only the fields it names
+        nested = getattr(base, name)
+        if isinstance(value, dict) and dataclasses.is_dataclass(nested):
+            fields = {f.name for f in dataclasses.fields(nested)}
+            unknown = sorted(set(value) - fields)
+            if unknown:
+                raise ValueError(
+                    f"model.{name}: unknown field(s) {', '.join(unknown)} for {type(nested).__name__}"
+                )
+            data[name] = dataclasses.replace(nested, **value)
+    return dataclasses.replace(base, **data) if data else base
 
 
 # ------------------------------------------------------------------------------------ packaged configs
