@@ -18,8 +18,9 @@ The ``model`` entry of a YAML file is either a complete network config (as writt
     model: {preset: compact, backend: pcn}            # completion stage: CompletionConfig (halved)
 
 with further network fields as overrides; a mapping for a nested config changes only the fields it names
-(``first_layer: {support_order: interleaved}`` keeps the preset's radii and widths). Packaged configs (``src/pcfgrasp/configs/*.yaml``) are found
-by name with :func:`load_train_config` (``"compact_pcf"``, ``"completion_compact"``, ...).
+(``first_layer: {support_order: interleaved}`` keeps the preset's radii and widths). Packaged configs
+(``src/pcfgrasp/configs/*.yaml``) are found by name with :func:`load_train_config` (``"compact_pcf"``,
+``"completion_compact"``, ...).
 
 Learning-rate schedules (per optimiser step, :func:`lr_factor`):
 
