@@ -10,6 +10,7 @@ neighbours the ball query keeps, next to their share among all support points in
 from __future__ import annotations
 
 import argparse
+import dataclasses
 
 import torch
 
@@ -39,7 +40,7 @@ def main() -> None:
     cfg: PCFLayerConfig = net.config.first_layer
     print(f"{len(points)} {args.split} views; radii {cfg.radii}, nsamples {cfg.nsamples}")
     for order in SUPPORT_ORDERS:
-        layer = PCFLayer(PCFLayerConfig(cfg.radii, cfg.nsamples, cfg.mlps, support_order=order))
+        layer = PCFLayer(dataclasses.replace(cfg, support_order=order))
         # mark the completion points by a coordinate offset far beyond every ball, then undo it
         marked = layer.support(points, completion + 100.0)
         is_completion = marked[0, :, 0] > 50.0

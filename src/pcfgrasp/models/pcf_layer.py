@@ -34,10 +34,6 @@ def _interleave_order(m: int, n: int) -> torch.Tensor:
     return torch.sort(torch.cat([first, second]), stable=True).indices
 
 
-def _interleave(m: int, n: int, device: torch.device) -> torch.Tensor:
-    return _interleave_order(m, n).to(device)
-
-
 class PCFLayer(nn.Module):
     """Point Completion to Feature layer.
 
@@ -74,7 +70,7 @@ class PCFLayer(nn.Module):
         if order == "original_first":
             return torch.cat([points, completion], dim=1)
         merged = torch.cat([completion, points], dim=1)
-        return merged[:, _interleave(completion.shape[1], points.shape[1], points.device)]
+        return merged[:, _interleave_order(completion.shape[1], points.shape[1]).to(points.device)]
 
     def forward(self, points: torch.Tensor, completion: torch.Tensor) -> torch.Tensor:
         """Shape features of the original points.
