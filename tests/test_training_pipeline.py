@@ -171,6 +171,51 @@ def test_export_run_shares_or_writes_the_completion_network(data, configs, tmp_p
         export_run(runs / "t_pcf", "lonely", tmp_path / "empty")
 
 
+def test_export_run_shares_named_completion_weights(data, configs, tmp_path, capsys) -> None:
+    """Several grasp networks can share completion weights other than ``default_completion``: the grasp
+    file names them, loading uses them (not the default), and a missing or different network is refused."""
+    import torch
+    from safetensors.torch import load_file
+
+    from pcfgrasp.models import load_model
+    from pcfgrasp.models.build import read_completion_weights
+    from pcfgrasp.models.pretrained import WeightsNotFoundError, pretrained_files, resolve_model_checkpoint
+
+    run_pipeline(_pipeline(data, configs, tmp_path, minutes=30.0, export_dir=None))
+    runs, out = tmp_path / "runs", tmp_path / "w"
+    other = train(tiny_config("completion", data, tmp_path / "other", name="o", max_steps=1, seed=7,
+                              val_max_batches=1))
+    export_run(other.out_dir, "default", out)                   # a default that is not the run's network
+    export_run(runs / "t_completion", "v2", out)                # float16, as shipped
+    assert main(["train", "export", str(runs / "t_pcf"), "net", "--weights-dir", str(out),
+                 "--share-completion", "v2"]) == 0
+    capsys.readouterr()
+    grasp, completion = pretrained_files("net", out)
+    assert read_completion_weights(grasp) == "v2" and completion == out / "v2_completion.safetensors"
+    assert not (out / "net_completion.safetensors").exists()
+    # the loaded network is the run's own (completion rounded to float16 by the v2 file)
+    loaded = load_pretrained("net", out).state_dict()
+    trained = load_model(resolve_model_checkpoint(runs / "t_pcf")).state_dict()
+    v2 = load_file(str(out / "v2_completion.safetensors"))
+    for k, v in trained.items():
+        if k.startswith("completion."):
+            assert torch.equal(loaded[k], v2[k.removeprefix("completion.")].float())
+            if v.is_floating_point():
+                torch.testing.assert_close(loaded[k], v, rtol=1e-3, atol=1e-4)
+    # a network trained with another completion network is refused; so is asking for both ways
+    export_run(other.out_dir, "v3", out)
+    with pytest.raises(ValueError, match="differs"):
+        export_run(runs / "t_pcf", "net3", out, share_completion="v3")
+    with pytest.raises(ValueError, match="share_completion"):
+        export_run(runs / "t_pcf", "net4", out, own_completion=True, share_completion="v2")
+    with pytest.raises(ValueError, match="share_completion"):
+        export_run(runs / "t_pointnet", "net5", out, share_completion="v2")
+    # the named weights missing: a clear error naming them, not a silent fall-back to the default
+    (out / "v2_completion.safetensors").unlink()
+    with pytest.raises(WeightsNotFoundError, match="'v2'"):
+        load_pretrained("net", out)
+
+
 def test_training_commands_need_no_pybullet() -> None:
     """GPU training machines may lack PyBullet (the simulation's engine): `pcfgrasp train` needs none."""
     code = (

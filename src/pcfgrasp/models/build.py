@@ -31,7 +31,15 @@ from pcfgrasp.models.config import CompletionConfig, GraspNetConfig, config_from
 from pcfgrasp.models.fast import is_prepared
 from pcfgrasp.models.grasp_net import GraspNet
 
-__all__ = ["FORMAT_VERSION", "build_model", "checkpoint_paths", "load_model", "read_config", "save_model"]
+__all__ = [
+    "FORMAT_VERSION",
+    "build_model",
+    "checkpoint_paths",
+    "load_model",
+    "read_completion_weights",
+    "read_config",
+    "save_model",
+]
 
 #: Version of the checkpoint layout written by :func:`save_model`.
 FORMAT_VERSION: str = "1"
@@ -40,6 +48,7 @@ _META_FORMAT = "pcfgrasp_format_version"
 _META_VERSION = "pcfgrasp_version"
 _META_DTYPE = "pcfgrasp_storage_dtype"
 _META_COMPLETION = "pcfgrasp_completion_included"
+_META_COMPLETION_WEIGHTS = "pcfgrasp_completion_weights"
 _COMPLETION_PREFIX = "completion."
 #: Storage types :func:`save_model` accepts; weights are always loaded as float32.
 STORAGE_DTYPES: dict[str, torch.dtype] = {"float32": torch.float32, "float16": torch.float16}
@@ -103,6 +112,7 @@ def save_model(
     path: str | Path,
     dtype: str = "float32",
     include_completion: bool = True,
+    completion_weights: str | None = None,
 ) -> Path:
     """Save a network's weights (safetensors) and config (JSON, also in the safetensors metadata).
 
@@ -114,6 +124,10 @@ def save_model(
         include_completion: for a grasp network, also store the frozen completion network's weights.
             ``False`` stores only the grasp network's own weights; :func:`load_model` then needs a
             ``completion_checkpoint`` (the shipped weights share one completion network this way).
+        completion_weights: with ``include_completion=False``, the name of the shipped completion
+            weights (``<name>_completion.safetensors``, :mod:`pcfgrasp.models.pretrained`) that this grasp
+            network was trained with and is to be loaded with; stored in the metadata and the JSON file
+            (read back by :func:`read_completion_weights`). None: none named (the shared default).
 
     Returns:
         The path of the ``.safetensors`` file.
@@ -124,6 +138,8 @@ def save_model(
         raise ValueError("model: an inference-prepared (BatchNorm-folded) network cannot be saved; "
                          "save the original network")
     config = _config_of(model)
+    if completion_weights is not None and (not isinstance(completion_weights, str) or not completion_weights):
+        raise ValueError(f"completion_weights: expected a weights name got {completion_weights!r}")
     if isinstance(config, GraspNetConfig) and config.completion_checkpoint is not None:
         # The weights are in this checkpoint; a path from another machine would only mislead.
         config = dataclasses.replace(config, completion_checkpoint=None)
@@ -133,6 +149,9 @@ def save_model(
     with_completion = bool(include_completion) or not isinstance(model, GraspNet) or model.completion is None
     if not with_completion:
         state = {k: v for k, v in state.items() if not k.startswith(_COMPLETION_PREFIX)}
+    elif completion_weights is not None:
+        raise ValueError("completion_weights: only for a grasp network saved without its completion network "
+                         "(include_completion=False)")
     target = STORAGE_DTYPES[dtype]
     for k, v in state.items():
         if v.is_floating_point() and v.dtype != target and (
@@ -151,13 +170,15 @@ def save_model(
         _META_DTYPE: dtype,
         _META_COMPLETION: "1" if with_completion else "0",
     }
+    if completion_weights is not None:
+        data["completion_weights"] = completion_weights
+        metadata[_META_COMPLETION_WEIGHTS] = completion_weights
     save_file(state, str(weights), metadata=metadata)
     meta_path.write_text(json.dumps(data, indent=2) + "\n")
     return weights
 
 
-def read_config(path: str | Path) -> GraspNetConfig | CompletionConfig:
-    """The config stored with a checkpoint (directory or ``.safetensors`` file)."""
+def _metadata(path: str | Path) -> tuple[Path, Path, dict[str, str]]:
     weights, meta_path = checkpoint_paths(path)
     if not weights.is_file():
         raise FileNotFoundError(f"path: no checkpoint weights at {weights}")
@@ -166,6 +187,23 @@ def read_config(path: str | Path) -> GraspNetConfig | CompletionConfig:
             metadata = fh.metadata() or {}
     except Exception as exc:
         raise ValueError(f"path: {weights} is not a safetensors file ({exc})") from exc
+    return weights, meta_path, metadata
+
+
+def read_completion_weights(path: str | Path) -> str | None:
+    """The shipped completion weights a grasp checkpoint names (``save_model(completion_weights=...)``).
+
+    Returns:
+        The weights name (``<name>_completion.safetensors`` holds the network), or None when the
+        checkpoint names none (it holds its completion network, or shares the default one).
+    """
+    _, _, metadata = _metadata(path)
+    return metadata.get(_META_COMPLETION_WEIGHTS) or None
+
+
+def read_config(path: str | Path) -> GraspNetConfig | CompletionConfig:
+    """The config stored with a checkpoint (directory or ``.safetensors`` file)."""
+    weights, meta_path, metadata = _metadata(path)
     if _META_CONFIG in metadata:
         data = json.loads(metadata[_META_CONFIG])
     elif meta_path.is_file():

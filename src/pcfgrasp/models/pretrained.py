@@ -6,7 +6,9 @@ layout, :func:`weights_dir`)::
     <name>_grasp.safetensors        the grasp network (:func:`pcfgrasp.models.save_model`) and its config
     <name>_grasp.json               (for people); shipped without its frozen completion network, which is
     <name>_completion.safetensors   optional: a completion network (PCN) whose weights replace the ones
-    <name>_completion.json          stored in the grasp network; absent, ``default_completion`` is used
+    <name>_completion.json          stored in the grasp network; absent, the completion weights that the
+                                    grasp file names (``<other>_completion``, written by
+                                    ``export_run(..., share_completion=other)``), else ``default_completion``
 
 A training checkpoint is a directory (``RUN/last`` and ``RUN/best``, written by
 :func:`pcfgrasp.training.checkpoint.save_checkpoint`) holding :data:`MODEL_FILE` (the network, loadable
@@ -21,7 +23,7 @@ import os
 from pathlib import Path
 
 from pcfgrasp.errors import PcfgraspError
-from pcfgrasp.models.build import load_model, read_config
+from pcfgrasp.models.build import load_model, read_completion_weights, read_config
 from pcfgrasp.models.grasp_net import GraspNet
 
 __all__ = [
@@ -83,12 +85,15 @@ def pretrained_paths(name: str = "default", directory: str | Path | None = None)
 def pretrained_files(name: str = "default", directory: str | Path | None = None) -> tuple[Path, Path | None]:
     """The installed files of the shipped weights ``name``: ``(grasp file, completion file or None)``.
 
-    The completion file is ``<name>_completion.safetensors`` when present, else (for variants with a
-    completion network) the shared ``default_completion.safetensors`` when present, else ``None`` (the
-    weights stored in the grasp file are used).
+    The completion file is ``<name>_completion.safetensors`` when present, else the completion weights
+    the grasp file names (:func:`pcfgrasp.models.build.read_completion_weights`; several grasp networks
+    trained with one completion network share it this way), else (for variants with a completion network)
+    the shared ``default_completion.safetensors`` when present, else ``None`` (the weights stored in the
+    grasp file are used).
 
     Raises:
-        WeightsNotFoundError: no ``<name>_grasp.safetensors`` (the message says how to get one).
+        WeightsNotFoundError: no ``<name>_grasp.safetensors`` (the message says how to get one), or the
+            completion weights it names are not installed.
     """
     paths = pretrained_paths(name, directory)
     grasp = paths["grasp"]
@@ -98,6 +103,14 @@ def pretrained_files(name: str = "default", directory: str | Path | None = None)
             + _TRAIN_HINT.format(path=grasp)
         )
     completion = paths["completion"] if paths["completion"].is_file() else None
+    named = read_completion_weights(grasp) if completion is None else None
+    if named is not None:
+        completion = pretrained_paths(named, directory)["completion"]
+        if not completion.is_file():
+            raise WeightsNotFoundError(
+                f"name: the pretrained weights {name!r} are to be loaded with the completion network "
+                f"{named!r}, which is not installed (no {completion})"
+            )
     if completion is None and getattr(read_config(grasp), "variant", "pointnet") != "pointnet":
         # shipped grasp weights share the default completion network (saved without their own copy)
         shared = pretrained_paths("default", directory)["completion"]

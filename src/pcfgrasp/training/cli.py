@@ -130,6 +130,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     e.add_argument("--dtype", choices=("float16", "float32"), default="float16", help="storage type")
     e.add_argument("--own-completion", action="store_true", help="grasp networks: also write their frozen "
                    "completion network as NAME_completion (instead of sharing default_completion)")
+    e.add_argument("--share-completion", default=None, metavar="OTHER",
+                   help="grasp networks: share the installed completion weights OTHER_completion (export "
+                   "them first: `train export COMPLETION_RUN OTHER`) instead of default_completion; the "
+                   "name is stored in NAME_grasp")
     e.set_defaults(func=_export)
     pk = sub.add_parser(
         "pack",
@@ -340,7 +344,8 @@ def _export(args: argparse.Namespace) -> int:
     from pcfgrasp.training.export import export_run
 
     src = resolve_model_checkpoint(args.run)
-    for out in export_run(src, args.name, args.weights_dir, args.dtype, own_completion=args.own_completion):
+    for out in export_run(src, args.name, args.weights_dir, args.dtype, own_completion=args.own_completion,
+                          share_completion=args.share_completion):
         print(f"wrote {out} ({out.stat().st_size / 1e6:.1f} MB) from {src}")
     return 0
 
