@@ -30,10 +30,10 @@ def test_shipped_files_fit_the_budget():
     assert (root / "MODEL_CARD.md").is_file()
 
 
-@pytest.mark.parametrize("new, old", [("default", "round3"), ("compact_pointnet", "round3_pointnet")])
+@pytest.mark.parametrize("new, old", [("default", "round3")])
 def test_width_refits_change_only_the_width_heads(new, old):
-    """``default`` and ``compact_pointnet`` are the round-3 networks with their width heads refitted on
-    data v2 and a local width head added (model card): every other tensor is the same."""
+    """``default`` is the round-3 network with its width head refitted on data v2 and a local width head
+    added (model card): every other tensor is the same."""
     from safetensors.numpy import load_file
 
     a = load_file(weights_dir() / f"{new}_grasp.safetensors")
