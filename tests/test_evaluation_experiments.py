@@ -204,6 +204,18 @@ def test_opening_sets_the_trial_cell_and_the_planner():
     assert make_planner(METHODS["random_pcf"], closing_min_points=5).config.closing_min_points == 5
     with pytest.raises(ValueError, match="closing_min_points"):
         ExperimentConfig("table1", closing_min_points=-1)
+    hidden = ExperimentConfig(**{**full.__dict__, "completion_collision_min_points": 3})
+    assert setup_id(hidden) != setup_id(full)
+    assert make_planner(METHODS["random_pcf"], completion_collision_min_points=3).config \
+        .completion_collision_min_points == 3
+    with pytest.raises(ValueError, match="completion_collision_min_points"):
+        ExperimentConfig("table1", completion_collision_min_points=-1)
+    assert full.support_plane is True  # the planner's default
+    plane = ExperimentConfig(**{**full.__dict__, "support_plane": False})
+    assert setup_id(plane) != setup_id(full)
+    assert make_planner(METHODS["random_pcf"], support_plane=False).config.support_plane is False
+    with pytest.raises(ValueError, match="support_plane"):
+        ExperimentConfig("table1", support_plane=1)
     hull = ExperimentConfig(**{**full.__dict__, "collision_hand": "hull"})
     assert setup_id(hull) != setup_id(full)
     assert make_planner(METHODS["random_pcf"], collision_hand="hull").config.collision_hand == "hull"

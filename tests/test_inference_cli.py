@@ -102,6 +102,19 @@ def test_predict_depth_png_with_pictures_untrained(files, tmp_path, capsys) -> N
     assert json.loads((out / "grasps.json").read_text())["T_robot_camera"] is None
 
 
+def test_predict_completion_collision_option_reaches_the_planner(files, tmp_path, capsys) -> None:
+    out = tmp_path / "cc_out"
+    rc, _, err = _run(["predict", str(files["npz"]), "--segment-id", "1", "--checkpoint", str(files["ckpt"]),
+                       "--out", str(out), "--max-grasps", "3", "--completion-collision-min-points", "2"],
+                      capsys)
+    assert rc == 0, err
+    config = json.loads((out / "grasps.json").read_text())["metadata"]["config"]
+    assert config["completion_collision_min_points"] == 2
+    rc, _, err = _run(["predict", str(files["npz"]), "--segment-id", "1", "--checkpoint", str(files["ckpt"]),
+                       "--out", str(out), "--completion-collision-min-points", "-1"], capsys)
+    assert rc != 0 and "completion_collision_min_points" in err and "Traceback" not in err
+
+
 def test_predict_ten_million_point_cloud_is_downsampled(tmp_path, capsys) -> None:
     n = 10_000_000
     side = 3163  # a 0.5 m x 0.5 m slanted square of ~3163 x 3163 points, 0.8 m from the camera

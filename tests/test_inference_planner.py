@@ -364,6 +364,63 @@ def test_closing_filter_keeps_grasps_that_close_on_the_object(planner, scene) ->
     assert off.info["n_empty"] == 0
 
 
+def test_completion_collision_filter_rejects_grasps_into_the_unseen_side() -> None:
+    from pcfgrasp.inference.planner import filter_and_select
+
+    # two grasps in the gripper frame's own axes, 1 m apart; the better one has completion points inside
+    # its +x finger (x 0.040-0.066 m fully open, z 0.059-0.112 m) and a second cluster between its fingers
+    poses = np.stack([np.eye(4), np.eye(4)])
+    poses[1, :3, 3] = [1.0, 0.0, 0.0]
+    scores = np.array([0.9, 0.8])
+    contacts = poses[:, :3, 3].copy()
+    predicted = np.array([0.03, 0.03])
+    rng = np.random.default_rng(0)
+    in_finger = np.array([0.053, 0.0, 0.09]) + rng.uniform(-0.004, 0.004, (4, 3))
+    between = np.array([0.0, 0.0, 0.09]) + rng.uniform(-0.01, 0.01, (50, 3))
+    cfg = PlannerConfig(collision=False, score_filter=False, max_grasps=2, score_threshold=0.1)
+
+    def chosen(completion, **kw):
+        sel = filter_and_select(cfg.replace(**kw), poses, scores, contacts, predicted, None, None, None, 2,
+                                completion=completion)
+        return sel.indices.tolist(), sel.stats
+
+    assert chosen(np.vstack([in_finger, between]))[0] == [0, 1]  # off by default
+    idx, stats = chosen(np.vstack([in_finger, between]), completion_collision_min_points=3)
+    assert idx == [1] and stats["n_completion_collisions"] == 1
+    # the object between the fingers is what is grasped: it never counts
+    assert chosen(between, completion_collision_min_points=1)[0] == [0, 1]
+    # fewer completion points in the finger than the threshold
+    assert chosen(np.vstack([in_finger, between]), completion_collision_min_points=5)[0] == [0, 1]
+    # the check is at the commanded opening: at the predicted 3.5 cm the +x finger is at x 0.0175-0.044
+    assert chosen(in_finger, completion_collision_min_points=1, opening="predicted")[0] == [0, 1]
+    assert chosen(None, completion_collision_min_points=1)[0] == [0, 1]  # a network without a completion
+    with pytest.raises(ValueError, match="completion"):
+        chosen(np.zeros((3, 2)), completion_collision_min_points=1)
+    with pytest.raises(ValueError, match="completion_collision_min_points"):
+        PlannerConfig(completion_collision_min_points=-1)
+
+
+def test_planner_completion_collision_check_matches_its_completion(planner, scene) -> None:
+    from pcfgrasp.inference.filters import collision_counts
+
+    pts = _object_points(scene)
+    kw = dict(collision=True, max_grasps=10, max_filter_checks=64)
+    off = planner.with_config(**kw).plan(pts)
+    on = planner.with_config(completion_collision_min_points=1, **kw).plan(pts)
+    assert on.completion is not None and np.allclose(on.completion, off.completion)
+    assert "n_completion_collisions" in on.info and "n_completion_collisions" not in off.info
+    # an independent recount: no returned grasp's open hand or approach holds a completion point
+    if len(on):
+        assert (collision_counts(on.poses, on.openings, on.completion, 0.1, 0.0) == 0).all()
+    hit = collision_counts(off.poses, off.openings, off.completion, 0.1, 0.0) > 0
+    assert on.info["n_completion_collisions"] >= int(hit.sum()) > 0 or not hit.any()
+    # a network without a completion ignores the setting
+    pn = GraspPlanner.random_init("compact", "pointnet", seed=0, device="cpu",
+                                  config=PlannerConfig(precision="fp32", **kw))
+    a, b = pn.plan(pts), pn.with_config(completion_collision_min_points=1).plan(pts)
+    assert np.array_equal(a.indices, b.indices) and "n_completion_collisions" not in b.info
+
+
 def test_robot_pose_opposite_camera() -> None:
     T_wc = np.eye(4)
     T_wc[:3, 3] = [1.0, 0.0, 0.8]
@@ -448,6 +505,8 @@ def test_empty_result_table() -> None:
     text = r.why_empty()
     assert text is not None and "200 collide" in text and "100 are out of the arm's reach" in text
     assert "not checked" not in text and "parallel gripper" not in text
+    r.info = {"n_candidates": 50, "n_checked": 50, "n_collisions": 20, "n_completion_collisions": 30}
+    assert "30 collide with the completed object's unseen side" in r.why_empty()
     full = PlanResult(z((1, 4, 4)), z(1), z(1), z(1), z(1), z((1, 3)), z((4, 3)), None, z(3),
                       z(1, dtype=np.int64))
     assert full.why_empty() is None

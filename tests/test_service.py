@@ -361,7 +361,12 @@ def test_options_are_checked(client, cloud) -> None:
     assert r.json()["metadata"]["config"]["max_grasps"] == 2
     r = client.post("/v1/plan/points?opening_fit_check=false", content=body, headers=NPZ)
     assert r.status_code == 200 and r.json()["metadata"]["config"]["opening_fit_check"] is False
+    r = client.post("/v1/plan/points?completion_collision_min_points=3", content=body, headers=NPZ)
+    assert r.status_code == 200 and r.json()["metadata"]["config"]["completion_collision_min_points"] == 3
+    r = client.post("/v1/plan/points?support_plane=false", content=body, headers=NPZ)
+    assert r.status_code == 200 and r.json()["metadata"]["config"]["support_plane"] is False
     for query, message in (
+        ("completion_collision_min_points=-1", "completion_collision_min_points: expected"),
         ("opening=half", "opening: expected one of"),
         ("opening=auto&opening_fit_check=false", "opening_fit_check: False is only possible"),
         ("threads=4", "threads: unknown option"),

@@ -289,7 +289,8 @@ class GraspClient:
             scene_points: (P, 3) camera-frame cloud for the collision filter instead of the depth image.
             **options: planner options of this request: ``max_grasps``, ``opening``, ``collision``,
                 ``collision_hand``, ``score_threshold``, ``min_distance``, ``score_filter``,
-                ``closing_min_points``, ``reachability``, ``pregrasp_offset``, ``robot_base_xy``.
+                ``closing_min_points``, ``completion_collision_min_points``, ``support_plane``,
+                ``reachability``, ``pregrasp_offset``, ``robot_base_xy``.
 
         Returns:
             A :class:`RemotePlan`, best grasp first.

@@ -490,8 +490,16 @@ class RobotCell:
         self.client.stepSimulation()
 
     def _contacts(self, other: int, links: list[int] | None = None) -> bool:
-        pts = self.client.getContactPoints(bodyA=self.robot, bodyB=other)
-        return any(p[8] < 0.0005 and (links is None or p[3] in links) for p in pts)
+        return self._contact_link(other, links) is not None
+
+    def _contact_link(self, other: int, links: list[int] | None = None) -> str | None:
+        """The name of a robot link touching body ``other`` (of ``links`` if given), else ``None``."""
+        for p in self.client.getContactPoints(bodyA=self.robot, bodyB=other):
+            if p[8] < 0.0005 and (links is None or p[3] in links):
+                if p[3] < 0:
+                    return "base"
+                return self.client.getJointInfo(self.robot, p[3])[12].decode()
+        return None
 
     def _finger_touch(self, object_id: int) -> tuple[bool, bool]:
         body = self.objects[object_id].body
@@ -524,10 +532,10 @@ class RobotCell:
             self._step()
             if check and k % 4 == 0:
                 for ob in obstacles:
-                    if self._contacts(ob):
-                        return "arm or hand touched " + (
-                            "the table" if ob == self.table else "another object"
-                        )
+                    link = self._contact_link(ob)
+                    if link is not None:
+                        what = "the table" if ob == self.table else "another object"
+                        return f"arm or hand touched {what} ({link})"
                 if (
                     target is not None
                     and np.linalg.norm(self.object_position(target) - p0) > self.config.max_push

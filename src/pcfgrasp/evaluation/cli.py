@@ -67,6 +67,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "open fingers (0: off, default)",
         )
         p.add_argument(
+            "--completion-collision-min-points",
+            type=int,
+            default=0,
+            metavar="N",
+            help="network planners that complete the shape (pcf, on_completion) reject grasps whose open "
+            "hand holds N or more points of the completed object (0: off, default)",
+        )
+        p.add_argument(
+            "--no-support-plane",
+            action="store_true",
+            help="network planners do not fit the table plane (by default they reject grasps whose hand or "
+            "approach goes below the table plane fitted to the observed scene)",
+        )
+        p.add_argument(
             "--collision-hand",
             choices=("box", "hull"),
             default="box",
@@ -112,6 +126,8 @@ def _run(args: argparse.Namespace) -> int:
         opening=args.opening,
         opening_fit_check=not args.no_opening_fit_check,
         closing_min_points=args.closing_min_points,
+        completion_collision_min_points=args.completion_collision_min_points,
+        support_plane=not args.no_support_plane,
         collision_hand=args.collision_hand,
         cell=CellConfig(noise=args.noise),
         weights_dir=args.weights_dir,

@@ -187,6 +187,12 @@ class ExperimentConfig:
         closing_min_points: the network planners' ``PlannerConfig.closing_min_points`` (reject grasps with
             fewer observed object points between the open fingers; 0: off).
         collision_hand: the network planners' ``PlannerConfig.collision_hand`` (``"box"`` or ``"hull"``).
+        completion_collision_min_points: the network planners'
+            ``PlannerConfig.completion_collision_min_points`` (methods whose network completes the shape
+            also reject grasps whose open hand holds that many completion points; 0: off).
+        support_plane: the network planners' ``PlannerConfig.support_plane`` (reject grasps whose hand or
+            approach goes below the table plane fitted to the observed scene; default on, as in the
+            planner since 2026-12-25; every earlier record was made without it).
         cell: simulated cell settings (its ``camera`` is overridden per trial; ``open_fully`` is set by
             ``opening="full"``).
         weights_dir: folder of the weights (default: the package's).
@@ -206,6 +212,8 @@ class ExperimentConfig:
     opening_fit_check: bool = True
     closing_min_points: int = 0
     collision_hand: str = "box"
+    completion_collision_min_points: int = 0
+    support_plane: bool = True
     cell: CellConfig = field(default_factory=CellConfig)
     weights_dir: str | None = None
 
@@ -233,15 +241,17 @@ class ExperimentConfig:
                 raise ValueError(f"{name}: expected a positive integer, got {v!r}")
         if self.collision_hand not in ("box", "hull"):
             raise ValueError(f"collision_hand: expected 'box' or 'hull', got {self.collision_hand!r}")
-        v = self.closing_min_points
-        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-            raise ValueError(f"closing_min_points: expected a non-negative integer, got {v!r}")
+        for name in ("closing_min_points", "completion_collision_min_points"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise ValueError(f"{name}: expected a non-negative integer, got {v!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed: expected a non-negative integer, got {self.seed!r}")
         if self.opening not in ("full", "predicted", "auto"):
             raise ValueError(f"opening: expected 'full', 'predicted' or 'auto', got {self.opening!r}")
-        if not isinstance(self.opening_fit_check, bool):
-            raise ValueError(f"opening_fit_check: expected True or False, got {self.opening_fit_check!r}")
+        for name in ("opening_fit_check", "support_plane"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name}: expected True or False, got {getattr(self, name)!r}")
         if not self.opening_fit_check and self.opening != "full":
             raise ValueError(
                 f"opening_fit_check: False is only possible with opening='full', got {self.opening!r}"
@@ -279,18 +289,21 @@ def make_planner(
     closing_min_points: int = 0,
     collision_hand: str = "box",
     opening_fit_check: bool = True,
+    completion_collision_min_points: int = 0,
+    support_plane: bool = True,
 ) -> Any:
     """The planner of a method (cached per process): an object with ``plan(depth=, K=, segmap=, ...)``.
 
-    ``opening``, ``closing_min_points``, ``collision_hand`` and ``opening_fit_check`` are the network
-    planners' ``PlannerConfig`` fields (the antipodal baseline ignores them); the ``cgn`` planners take the
-    same ``PlannerConfig``.
+    ``opening``, ``closing_min_points``, ``collision_hand``, ``opening_fit_check``,
+    ``completion_collision_min_points`` and ``support_plane`` are the network planners' ``PlannerConfig``
+    fields (the antipodal baseline ignores them); the ``cgn`` planners take the same ``PlannerConfig``.
 
     Raises:
         pcfgrasp.models.pretrained.WeightsNotFoundError: a network method whose weights are not installed.
         pcfgrasp.peers.cgn.PeerUnavailableError: a ``cgn`` method whose package is not installed.
     """
-    key = (spec.name, weights_dir, collision, opening, closing_min_points, collision_hand, opening_fit_check)
+    key = (spec.name, weights_dir, collision, opening, closing_min_points, collision_hand, opening_fit_check,
+           completion_collision_min_points, support_plane)
     if key in _PLANNERS:
         return _PLANNERS[key]
     if spec.kind == "antipodal":
@@ -309,6 +322,8 @@ def make_planner(
             opening_fit_check=opening_fit_check,
             closing_min_points=closing_min_points,
             collision_hand=collision_hand,
+            completion_collision_min_points=completion_collision_min_points,
+            support_plane=support_plane,
         )
         if spec.kind == "cgn":
             from pcfgrasp.peers.cgn import CGNPlanner
@@ -396,6 +411,10 @@ def setup_id(config: ExperimentConfig) -> str:
         keep["collision_hand"] = d["collision_hand"]
     if not d.get("opening_fit_check", True):
         keep["opening_fit_check"] = False
+    if d.get("completion_collision_min_points"):
+        keep["completion_collision_min_points"] = d["completion_collision_min_points"]
+    if d.get("support_plane"):
+        keep["support_plane"] = True
     if cell.get("noise") == "sensor":
         # the sensor model's parameters (its depth-scale error was 10x too large before 2026-12-16):
         # trials with another model are not reused
@@ -456,6 +475,7 @@ def run_trial(
                 planner = make_planner(
                     spec, config.weights_dir, config.collision_filter, config.opening,
                     config.closing_min_points, config.collision_hand, config.opening_fit_check,
+                    config.completion_collision_min_points, config.support_plane,
                 )
             t1 = time.perf_counter()
             res, err = _plan(planner, obs, oid, config.max_grasps)
@@ -542,7 +562,8 @@ def run_clutter_round(
     spec = METHODS[method]
     planner = make_planner(
         spec, config.weights_dir, config.collision_filter, config.opening, config.closing_min_points,
-        config.collision_hand, config.opening_fit_check,
+        config.collision_hand, config.opening_fit_check, config.completion_collision_min_points,
+        config.support_plane,
     )
     t0 = time.perf_counter()
     with RobotCell(config.trial_cell("opposite"), seed=seed) as cell:

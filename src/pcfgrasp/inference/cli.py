@@ -177,6 +177,14 @@ def _add_planner_arguments(p: argparse.ArgumentParser) -> None:
     s.add_argument("--closing-min-points", type=int, default=d.closing_min_points, metavar="N",
                    help="reject grasps with fewer than N observed object points between the open fingers "
                         f"(0: off; default {d.closing_min_points})")
+    s.add_argument("--completion-collision-min-points", type=int, default=d.completion_collision_min_points,
+                   metavar="N",
+                   help="networks that complete the shape (pcf, on_completion): reject grasps whose open "
+                        "hand or approach holds N or more points of the completed object, the side the "
+                        f"camera does not see (0: off; default {d.completion_collision_min_points})")
+    s.add_argument("--no-support-plane", action="store_true",
+                   help="do not fit the table plane (by default grasps whose hand or approach goes below the "
+                        "plane the object stands on, where the camera does not see the table, are rejected)")
     s.add_argument("--reachability", action="store_true",
                    help="keep only grasps the Panda reaches (IK; needs --camera-to-robot)")
     s.add_argument("--pregrasp-offset", type=float, default=d.pregrasp_offset, metavar="M",
@@ -209,6 +217,8 @@ def _planner_config(args: argparse.Namespace, collision: bool, **pre: Any) -> An
         opening_fit_check=not args.no_opening_fit_check,
         collision=collision,
         closing_min_points=args.closing_min_points,
+        completion_collision_min_points=args.completion_collision_min_points,
+        support_plane=not args.no_support_plane,
         collision_hand=args.collision_hand,
         reachability=args.reachability,
         pregrasp_offset=args.pregrasp_offset,

@@ -77,6 +77,20 @@ class PlannerConfig:
         collision_max_points: the scene cloud is reduced to a random subset of this many points first.
         collision_hand: the hand body: ``"box"`` (the bounds of the hand's collision mesh) or ``"hull"``
             (its convex hull; :func:`~pcfgrasp.inference.filters.collision_counts`).
+        completion_collision_min_points: with a network that completes the shape (``pcf``,
+            ``on_completion``), also reject grasps whose open hand or approach path holds at least this
+            many points of the *completed* object (the side the camera does not see; the same openings,
+            approach and hand model as the collision filter, no margin); 0 turns the check off. Not in
+            the paper; why: ``docs/measurements.md``, section "Completion-aware collision filter".
+
+    Support plane (beyond the paper, :func:`~pcfgrasp.inference.filters.support_plane`):
+        support_plane: fit the plane the object stands on to the collision scene (RANSAC) and reject
+            grasps whose open hand or approach path goes below it
+            (:func:`~pcfgrasp.inference.filters.support_clearance`): the table continues behind the
+            object, where the camera sees no table points for the collision filter. No plane found (no
+            scene, or no plane under the object): no check. On by default (with the collision filter's
+            scene); why: ``docs/measurements.md``, section "The support plane".
+        support_margin: the clearance the hand must keep above the plane, metres.
 
     Closing and reachability filters (beyond the paper):
         closing_min_points: reject grasps with fewer than this many observed object points between the
@@ -126,6 +140,10 @@ class PlannerConfig:
     collision_min_points: int = 3
     collision_max_points: int = 20_000
     collision_hand: str = "box"
+    completion_collision_min_points: int = 0
+    # -- support plane (beyond the paper)
+    support_plane: bool = True
+    support_margin: float = 0.0
     # -- closing and reachability filters (beyond the paper)
     closing_min_points: int = 0
     reachability: bool = False
@@ -146,7 +164,7 @@ class PlannerConfig:
         for name, choices in (("precision", PRECISIONS), ("opening", OPENINGS),
                               ("score_position", ("base", "contact")), ("collision_hand", HAND_MODELS)):
             check_choice(getattr(self, name), name, choices)
-        for name in ("score_filter", "collision", "reachability", "opening_fit_check"):
+        for name in ("score_filter", "collision", "reachability", "opening_fit_check", "support_plane"):
             check_bool(getattr(self, name), name)
         if not self.opening_fit_check and self.opening != "full":
             raise ValueError(
@@ -154,8 +172,8 @@ class PlannerConfig:
                 f"{self.opening!r}, which commands or falls back to the predicted opening)"
             )
         for name, lowest in (("max_grasps", 1), ("collision_min_points", 1), ("collision_max_points", 1),
-                             ("closing_min_points", 0), ("max_filter_checks", 1), ("seed", 0),
-                             ("threads", 0)):
+                             ("completion_collision_min_points", 0), ("closing_min_points", 0),
+                             ("max_filter_checks", 1), ("seed", 0), ("threads", 0)):
             check_int(getattr(self, name), name, lowest)
         if self.max_spread is not None:
             check_int(self.max_spread, "max_spread", 0)
@@ -164,7 +182,8 @@ class PlannerConfig:
         for name in ("score_threshold", "fill_threshold"):
             if getattr(self, name) is not None:
                 put(self, name, check_number(getattr(self, name), name))
-        for name in ("min_distance", "collision_approach", "collision_margin", "pregrasp_offset"):
+        for name in ("min_distance", "collision_approach", "collision_margin", "pregrasp_offset",
+                     "support_margin"):
             if getattr(self, name) is not None:
                 put(self, name, check_number(getattr(self, name), name, 0.0, what=_DISTANCE))
         put(self, "robot_base_xy", _xy(self.robot_base_xy))

@@ -8,6 +8,10 @@
   path, contains points of the observed scene cloud.
 - :func:`closing_filter` (beyond the paper) rejects grasps with (almost) no object points between the
   open fingers: the hand would close on nothing.
+- :func:`support_plane` and :func:`support_clearance` (beyond the paper): the plane the object stands on,
+  fitted to the observed scene, and how far each grasp's open hand and approach path stay above it. The
+  table continues behind the object where the camera does not see it, and the collision filter, which
+  only knows observed points, cannot keep fingers out of that part.
 
 Frames: ``camera`` is the OpenCV camera frame of the depth image (not the network's mean-centred frame:
 move network poses back with :func:`pcfgrasp.inference.preprocess.uncenter_poses` first); ``robot`` is
@@ -440,3 +444,116 @@ def closing_filter(
     if isinstance(min_points, bool) or not isinstance(min_points, (int, np.integer)) or min_points < 1:
         raise ValueError(f"min_points: expected a positive integer, got {min_points!r}")
     return closing_region_counts(poses, openings, points, gripper) >= min_points
+
+
+def support_plane(
+    scene_points: object,
+    object_points: object,
+    inlier_distance: float = 0.005,
+    iterations: int = 128,
+    max_points: int = 4096,
+    min_share: float = 0.2,
+    seed: int = 0,
+) -> np.ndarray | None:
+    """The plane the object stands on (a table), fitted to the observed scene by RANSAC.
+
+    Planes through three random scene points are scored by their inliers (points within
+    ``inlier_distance``); the best one is refined by a least-squares fit to its inliers
+    (:func:`trimesh.points.plane_fit`) and oriented so that the object lies on its positive side. It is
+    accepted only if it holds at least ``min_share`` of the scene points, the object's median point is at
+    least ``inlier_distance`` above it, no more than 5 % of the object points lie more than
+    ``inlier_distance`` below it and no more than 20 % within ``inlier_distance`` of it (a plane through
+    the object, or one of its own faces when the scene is only the object, is not a support).
+
+    Args:
+        scene_points: (P, 3) observed scene points in a frame F (e.g. the camera frame), metres; the
+            table around the object and the object itself.
+        object_points: (Q, 3) the target's observed points in F, metres.
+        inlier_distance: inlier band half-width, metres (depth noise plus the table's flatness).
+        iterations: RANSAC hypotheses.
+        max_points: the scene is subsampled to at most this many points first.
+        min_share: the smallest share of scene points the plane must hold.
+        seed: random seed (subsampling and hypotheses).
+
+    Returns:
+        (4,) ``[n, d]`` with unit ``n``: the signed height of a point ``x`` above the plane is ``n . x + d``
+        (metres, positive on the object's side), or ``None`` when no such plane is found.
+    """
+    import trimesh
+
+    pts = as_array(scene_points, "scene_points")
+    obj = as_array(object_points, "object_points")
+    for name, v in (("scene_points", pts), ("object_points", obj)):
+        if v.ndim != 2 or v.shape[1] != 3:
+            raise ValueError(f"{name}: expected shape (N, 3), got {v.shape}")
+    if not (math.isfinite(inlier_distance) and inlier_distance > 0):
+        raise ValueError(f"inlier_distance: expected a positive distance in metres, got {inlier_distance}")
+    pts = pts[np.all(np.isfinite(pts), axis=1)].astype(np.float64)
+    obj = obj[np.all(np.isfinite(obj), axis=1)].astype(np.float64)
+    if len(pts) < 3 or len(obj) == 0:
+        return None
+    rng = np.random.default_rng([seed, 0x5AB1E])
+    if len(pts) > max_points:
+        pts = pts[rng.choice(len(pts), size=max_points, replace=False)]
+    tri = pts[rng.integers(0, len(pts), size=(iterations, 3))]
+    normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    norm = np.linalg.norm(normals, axis=1)
+    ok = norm > 1e-9
+    if not ok.any():
+        return None
+    normals = normals[ok] / norm[ok, None]
+    offsets = -(normals * tri[ok, 0]).sum(axis=1)
+    inliers = np.abs(pts @ normals.T + offsets) <= inlier_distance  # (P, H)
+    best = int(inliers.sum(axis=0).argmax())
+    members = pts[inliers[:, best]]
+    if len(members) < max(3, min_share * len(pts)):
+        return None
+    centre, normal = trimesh.points.plane_fit(members)
+    normal = np.asarray(normal, dtype=np.float64)
+    normal /= np.linalg.norm(normal)
+    d = -float(normal @ np.asarray(centre, dtype=np.float64))
+    height = obj @ normal + d
+    if np.median(height) < 0:
+        normal, d, height = -normal, -d, -height
+    if np.median(height) < inlier_distance or np.mean(height < -inlier_distance) > 0.05:
+        return None
+    if np.mean(np.abs(height) <= inlier_distance) > 0.2:  # a face of the object itself
+        return None
+    return np.concatenate([normal, [d]])
+
+
+def support_clearance(
+    poses: object,
+    openings: object,
+    plane: object,
+    approach_distance: float = 0.1,
+    gripper: PandaGripper = PANDA,
+) -> np.ndarray:
+    """(M,) lowest height (metres) of each grasp's open hand and straight approach path above a plane.
+
+    The hand and fingers are the boxes of :func:`gripper_boxes` swept back along the approach by
+    ``approach_distance``; a box's lowest point above a plane is one of its corners, so the result is
+    exact for those boxes. Negative where the hand would go through the plane.
+
+    Args:
+        poses: (M, 4, 4) gripper poses in a frame F.
+        openings: (M,) finger openings in metres (clipped into [0, 0.08]).
+        plane: (4,) ``[n, d]`` in F with unit ``n`` (:func:`support_plane`).
+        approach_distance: straight approach length in metres.
+        gripper: the hand model.
+    """
+    poses, op, _ = _grasp_inputs(poses, openings, np.zeros((0, 3)), "points", gripper)
+    pl = np.asarray(plane, dtype=np.float64).reshape(-1)
+    if pl.shape != (4,) or not np.isfinite(pl).all() or abs(np.linalg.norm(pl[:3]) - 1.0) > 1e-6:
+        raise ValueError(f"plane: expected (4,) [n, d] with a unit normal n, got {plane!r}")
+    if not math.isfinite(approach_distance) or approach_distance < 0:
+        raise ValueError(
+            f"approach_distance: expected a non-negative distance in metres, got {approach_distance}")
+    out = np.empty(len(poses))
+    corner = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
+    for m in range(len(poses)):
+        boxes = gripper_boxes(float(op[m]), approach_distance, 0.0, gripper)
+        pts = np.concatenate([b[corner, [0, 1, 2]] for b in boxes])  # (24, 3) gripper frame
+        world = pts @ poses[m, :3, :3].T + poses[m, :3, 3]
+        out[m] = float((world @ pl[:3] + pl[3]).min())
+    return out

@@ -57,6 +57,8 @@ from pcfgrasp.inference.filters import (
     hand_reach,
     reachability_filter,
     score_filter,
+    support_clearance,
+    support_plane,
 )
 from pcfgrasp.inference.preprocess import prepare_points, uncenter_poses
 from pcfgrasp.inference.result import PlanResult
@@ -479,11 +481,12 @@ class GraspPlanner:
         contacts_all = out["points"].cpu().double().numpy() + mean
         widths_all = out["width"].cpu().double().numpy()
         predicted_all = out["opening"].cpu().double().numpy()
+        completion = out["completion"]
+        completion_cam = None if completion is None else completion.cpu().double().numpy() + mean
         sel = filter_and_select(cfg, poses_all, scores_all, contacts_all, predicted_all, T, scene, obj, k,
-                                ik=self._solver)
+                                ik=self._solver, completion=completion_cam)
         idx, joints, stats = sel.indices, sel.joints, sel.stats
         openings_all, final_all, poses_robot_all = sel.openings, sel.final_scores, sel.poses_robot
-        completion = out["completion"]
         result = PlanResult(
             poses=poses_all[idx],
             widths=widths_all[idx],
@@ -492,7 +495,7 @@ class GraspPlanner:
             final_scores=final_all[idx],
             contacts=contacts_all[idx],
             points=sampled.astype(np.float64) + mean,
-            completion=None if completion is None else completion.cpu().double().numpy() + mean,
+            completion=completion_cam,
             mean=np.asarray(mean, dtype=np.float64),
             indices=idx,
             poses_robot=None if poses_robot_all is None else poses_robot_all[idx],
@@ -560,7 +563,9 @@ class FilteredGrasps:
         poses_robot: (N, 4, 4) every candidate in the robot base frame, or ``None`` without a transform.
         joints: (M, 7) Panda joint angles of the chosen grasps (radians) when the reachability filter
             ran, else ``None``.
-        stats: ``n_checked``, ``n_collisions``, ``n_unreachable``, ``n_empty``.
+        stats: ``n_checked``, ``n_collisions``, ``n_unreachable``, ``n_empty``; with the completion
+            check ``n_completion_collisions``; with ``support_plane`` ``support_plane_found`` and, when a
+            plane was found, ``n_below_support``.
     """
 
     indices: np.ndarray
@@ -582,6 +587,7 @@ def filter_and_select(
     obj: np.ndarray | None,
     k: int,
     ik: Callable[[], PandaIK] | None = None,
+    completion: np.ndarray | None = None,
 ) -> FilteredGrasps:
     """The planner's post-processing of candidate grasps (steps 7 and 8 of ``docs/architecture.md``).
 
@@ -602,6 +608,9 @@ def filter_and_select(
         obj: (Q, 3) the target's observed points, camera frame (closing filter, fallback scene).
         k: at most this many grasps.
         ik: returns the Panda IK solver for the reachability filter (called only when it runs).
+        completion: (C, 3) the completed object, camera frame, metres, or ``None``; with
+            ``config.completion_collision_min_points`` > 0 the lazy filters also reject grasps whose open
+            hand or approach path holds that many of its points (the object's unseen side).
 
     Returns:
         A :class:`FilteredGrasps`.
@@ -627,9 +636,19 @@ def filter_and_select(
     if cfg.collision and scene is not None and len(scene) > cfg.collision_max_points:
         rng = np.random.default_rng([cfg.seed, 0xC011])
         scene = scene[rng.choice(len(scene), size=cfg.collision_max_points, replace=False)]
+    plane = None
+    if cfg.support_plane and scene is not None and obj is not None and len(scene) >= 3 and len(obj):
+        plane = support_plane(scene, obj, seed=cfg.seed)
+    if completion is not None:
+        completion = np.asarray(completion, dtype=np.float64)
+        if completion.ndim != 2 or completion.shape[1] != 3:
+            raise ValueError(f"completion: expected shape (C, 3), got {completion.shape}")
     idx, joints, stats = _lazy_filters(
-        cfg, final_all, contacts, poses, checked, poses_robot_all, scene, k, obj, openings_all, ik
+        cfg, final_all, contacts, poses, checked, poses_robot_all, scene, k, obj, openings_all, ik,
+        completion, plane,
     )
+    if cfg.support_plane:
+        stats["support_plane_found"] = plane is not None
     return FilteredGrasps(idx, final_all, openings_all, poses_robot_all, joints, stats)
 
 
@@ -645,17 +664,28 @@ def _lazy_filters(
     obj: np.ndarray | None = None,
     commanded: np.ndarray | None = None,
     ik: Callable[[], PandaIK] | None = None,
+    completion: np.ndarray | None = None,
+    plane: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray | None, dict[str, int]]:
     """Spread-out top-k with the lazy closing / collision / reachability filters (module docstring).
 
     ``openings``: the (N,) finger openings the collision filter checks; a grasp must be free at each.
     ``obj`` (P, 3) and ``commanded`` (N,): the object points and the openings the closing filter checks.
     ``ik``: returns the IK solver (a new one per call when ``None``).
+    ``completion`` (C, 3): the completed object, checked like the scene when
+    ``cfg.completion_collision_min_points`` > 0 (no margin, its own point threshold).
+    ``plane`` (4,): the support plane; grasps whose hand or approach goes below it (less than
+    ``cfg.support_margin``) are rejected at the commanded opening.
     """
     joints = np.zeros((len(final), 7)) if cfg.reachability else None
     counts = {"n_collisions": 0, "n_unreachable": 0, "n_empty": 0}
     closing = cfg.closing_min_points > 0 and obj is not None and commanded is not None
     auto = cfg.opening == "auto"
+    hidden = cfg.completion_collision_min_points > 0 and completion is not None and len(completion) > 0
+    if hidden:
+        counts["n_completion_collisions"] = 0
+    if plane is not None:
+        counts["n_below_support"] = 0
 
     def check(todo: np.ndarray) -> np.ndarray:
         ok = np.ones(len(todo), dtype=bool)
@@ -678,6 +708,24 @@ def _lazy_filters(
                     free[free] = passed
             counts["n_collisions"] += int((ok & ~free).sum())
             ok &= free
+        if hidden and ok.any():
+            assert completion is not None
+            # at the opening the robot commands (fully open, predicted, or per grasp with "auto")
+            op = commanded if commanded is not None else openings[-1]
+            sub = todo[ok]
+            free = ok.copy()
+            free[ok] = collision_filter(poses[sub], op[sub], completion, cfg.collision_approach, 0.0,
+                                        cfg.completion_collision_min_points, hand_model=cfg.collision_hand)
+            counts["n_completion_collisions"] += int((ok & ~free).sum())
+            ok &= free
+        if plane is not None and ok.any():
+            op = commanded if commanded is not None else openings[-1]
+            sub = todo[ok]
+            above = ok.copy()
+            clearance = support_clearance(poses[sub], op[sub], plane, cfg.collision_approach)
+            above[ok] = clearance >= cfg.support_margin
+            counts["n_below_support"] += int((ok & ~above).sum())
+            ok &= above
         if cfg.reachability and ok.any():
             assert poses_robot is not None and joints is not None
             sub = todo[ok]
@@ -688,7 +736,7 @@ def _lazy_filters(
             ok[np.flatnonzero(ok)[~reach]] = False
         return ok
 
-    lazy = cfg.collision or cfg.reachability or closing
+    lazy = cfg.collision or cfg.reachability or closing or hidden or plane is not None
     chosen, n_checked = lazy_select(
         final, contacts, k, check if lazy else None, cfg.max_filter_checks, cfg.score_threshold,
         cfg.min_distance, cfg.max_spread, cfg.fill_threshold, cfg.max_filter_checks_empty,

@@ -167,9 +167,9 @@ class PlanResult:
     def why_empty(self) -> str | None:
         """Why no grasp was returned, from the counts in ``info``; ``None`` when there are grasps.
 
-        Names what rejected the checked grasps (collision with the observed scene, reach, an empty
-        closing region) and how many network grasps were never checked because the lazy filters' budget
-        (``PlannerConfig.max_filter_checks_empty``) ran out.
+        Names what rejected the checked grasps (collision with the observed scene or the completed
+        object, reach, an empty closing region) and how many network grasps were never checked because
+        the lazy filters' budget (``PlannerConfig.max_filter_checks_empty``) ran out.
         """
         if len(self):
             return None
@@ -182,6 +182,8 @@ class PlanResult:
             return f"no grasp passed the filters: none of the {n} network grasps passed the score thresholds"
         causes = [f"{int(info[key])} {what}" for key, what in (
             ("n_collisions", "collide with the observed scene"),
+            ("n_completion_collisions", "collide with the completed object's unseen side"),
+            ("n_below_support", "go below the table plane"),
             ("n_unreachable", "are out of the arm's reach"),
             ("n_empty", "would close on nothing"),
         ) if int(info.get(key, 0))]

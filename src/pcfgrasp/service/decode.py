@@ -114,6 +114,8 @@ OPTIONS: dict[str, Any] = {
     "min_distance": _real,
     "score_filter": _boolean,
     "closing_min_points": _integer,
+    "completion_collision_min_points": _integer,
+    "support_plane": _boolean,
     "reachability": _boolean,
     "pregrasp_offset": _real,
     "robot_base_xy": _xy,
