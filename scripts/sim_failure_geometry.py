@@ -66,9 +66,7 @@ def main() -> None:
     cfg = ex.ExperimentConfig(experiment="table1", methods=(args.method,), weights_dir=args.weights_dir,
                               completion_collision_min_points=args.completion_collision_min_points,
                               support_plane=not args.no_support_plane)
-    planner = ex.make_planner(ex.METHODS[args.method], cfg.weights_dir, cfg.collision_filter, cfg.opening,
-                              cfg.closing_min_points, cfg.collision_hand, cfg.opening_fit_check,
-                              cfg.completion_collision_min_points, cfg.support_plane)
+    planner = ex.config_planner(ex.METHODS[args.method], cfg)
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     rows = []
     with open(args.out, "w") as out:

@@ -340,6 +340,15 @@ def make_planner(
     return planner
 
 
+def config_planner(spec: MethodSpec, config: ExperimentConfig) -> Any:
+    """:func:`make_planner` with an experiment's planner settings."""
+    return make_planner(
+        spec, config.weights_dir, config.collision_filter, config.opening, config.closing_min_points,
+        config.collision_hand, config.opening_fit_check, config.completion_collision_min_points,
+        config.support_plane,
+    )
+
+
 def method_available(name: str, weights_dir: str | None = None) -> tuple[bool, str]:
     """Whether a method can run here, and why not (one line: what is missing and what to run)."""
     spec = METHODS[name]
@@ -472,11 +481,7 @@ def run_trial(
                     seed=seed,
                 )
             else:
-                planner = make_planner(
-                    spec, config.weights_dir, config.collision_filter, config.opening,
-                    config.closing_min_points, config.collision_hand, config.opening_fit_check,
-                    config.completion_collision_min_points, config.support_plane,
-                )
+                planner = config_planner(spec, config)
             t1 = time.perf_counter()
             res, err = _plan(planner, obs, oid, config.max_grasps)
             rec["plan_ms"] = (time.perf_counter() - t1) * 1e3
@@ -560,11 +565,7 @@ def run_clutter_round(
     """
     seed = trial_seed(config.seed, "clutter", scenario, round_index)
     spec = METHODS[method]
-    planner = make_planner(
-        spec, config.weights_dir, config.collision_filter, config.opening, config.closing_min_points,
-        config.collision_hand, config.opening_fit_check, config.completion_collision_min_points,
-        config.support_plane,
-    )
+    planner = config_planner(spec, config)
     t0 = time.perf_counter()
     with RobotCell(config.trial_cell("opposite"), seed=seed) as cell:
         _clutter_scene(cell, scenario, np.random.default_rng([seed, 7]), config.categories)

@@ -708,10 +708,11 @@ def _lazy_filters(
                     free[free] = passed
             counts["n_collisions"] += int((ok & ~free).sum())
             ok &= free
+        # the completion and support-plane checks: at the opening the robot commands (fully open,
+        # predicted, or per grasp with "auto", which the scene check above may have set)
+        op = commanded if commanded is not None else openings[-1]
         if hidden and ok.any():
             assert completion is not None
-            # at the opening the robot commands (fully open, predicted, or per grasp with "auto")
-            op = commanded if commanded is not None else openings[-1]
             sub = todo[ok]
             free = ok.copy()
             free[ok] = collision_filter(poses[sub], op[sub], completion, cfg.collision_approach, 0.0,
@@ -719,7 +720,6 @@ def _lazy_filters(
             counts["n_completion_collisions"] += int((ok & ~free).sum())
             ok &= free
         if plane is not None and ok.any():
-            op = commanded if commanded is not None else openings[-1]
             sub = todo[ok]
             above = ok.copy()
             clearance = support_clearance(poses[sub], op[sub], plane, cfg.collision_approach)
