@@ -82,6 +82,12 @@ def test_predict_npz_with_robot_frame(files, tmp_path, capsys) -> None:
         assert key in g
     res = read_results(out / "grasps.npz")
     assert np.allclose(res["poses_robot"], files["T_matrix"] @ res["poses_camera"], atol=1e-6)
+    # what a Franka controller commands: the TCP 0.1034 m along the approach, the pre-grasp 10 cm behind
+    robot = res["poses_robot"]
+    tcp = robot[:, :3, 3] + 0.1034 * robot[:, :3, 2]
+    assert np.allclose(res["tcp_robot"][:, :3, 3], tcp, atol=1e-9)
+    assert np.allclose(res["pregrasp_tcp_robot"][:, :3, 3], tcp - 0.1 * robot[:, :3, 2], atol=1e-9)
+    assert np.allclose(np.asarray(g["robot_tcp"]["position"]), res["tcp_robot"][0, :3, 3], atol=1e-9)
     gn = np.load(out / "grasps_graspnet.npy")
     assert gn.shape == (len(doc["grasps"]), 17)
     assert (out / "grasps_cloud.npz").is_file()

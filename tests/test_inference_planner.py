@@ -78,6 +78,11 @@ def test_config_validation_names_the_field() -> None:
     cfg = PlannerConfig(preprocess={"z_range": (0.1, 2.0)}, robot_base_xy=[1, 2])
     assert cfg.preprocess.z_range == (0.1, 2.0) and cfg.robot_base_xy == (1.0, 2.0)
     assert cfg.replace(max_grasps=3).max_grasps == 3
+    # the robot's straight move from the pre-grasp must lie inside the path the collision filter checks
+    with pytest.raises(ValueError, match=r"pregrasp_offset.*collision_approach"):
+        PlannerConfig(pregrasp_offset=0.15)
+    assert PlannerConfig(pregrasp_offset=0.15, collision_approach=0.15).pregrasp_offset == 0.15
+    assert PlannerConfig(pregrasp_offset=0.15, collision=False).pregrasp_offset == 0.15
 
 
 def test_precision_defaults_to_bf16_where_native(planner, scene, depth_result) -> None:

@@ -474,12 +474,42 @@ def test_write_results_round_trip(tmp_path):
     np.testing.assert_allclose(gn["scores"], final)
 
 
+@pytest.mark.parametrize("offset", [0.1, 0.04])
+def test_tcp_and_pregrasp_poses_in_every_format(tmp_path, offset):
+    """The Franka TCP at the grasp and pre-grasp, robot frame, against the gripper geometry by hand."""
+    poses, scores, widths, contacts = _grasps()
+    T = make_transform(random_rotation(rng=2), np.array([0.6, -0.1, 0.4]))
+    paths = write_results(tmp_path / "o", poses, scores, widths, contacts=contacts, T_robot_camera=T,
+                          pregrasp_offset=offset, formats=("json", "npz"))
+    robot = T @ poses
+    approach = robot[:, :3, 2]
+    # the TCP lies 0.1034 m along the approach from the gripper origin, between the finger pads
+    tcp_position = robot[:, :3, 3] + 0.1034 * approach
+    for res in (read_results(paths["json"]), read_results(paths["npz"])):
+        assert res["pregrasp_offset"] == pytest.approx(offset)
+        tcp, pre = res["tcp_robot"], res["pregrasp_tcp_robot"]
+        np.testing.assert_allclose(tcp[:, :3, 3], tcp_position, atol=1e-12)
+        np.testing.assert_allclose(pre[:, :3, 3], tcp_position - offset * approach, atol=1e-12)
+        # panda_hand orientation: z is the approach, the fingers close along y (the gripper's x)
+        np.testing.assert_allclose(tcp[:, :3, 2], approach, atol=1e-12)
+        np.testing.assert_allclose(np.abs(np.einsum("mi,mi->m", tcp[:, :3, 1], robot[:, :3, 0])), 1.0,
+                                   atol=1e-12)
+        np.testing.assert_allclose(pre[:, :3, :3], tcp[:, :3, :3], atol=1e-12)
+    doc = json.loads(paths["json"].read_text())
+    g = doc["grasps"][0]
+    np.testing.assert_allclose(quaternion_to_matrix(np.array(g["robot_tcp"]["quaternion_xyzw"])),
+                               np.asarray(g["robot_tcp"]["pose"])[:3, :3], atol=1e-9)
+    assert "tcp" in doc["frames"] and doc["pregrasp_offset"] == pytest.approx(offset)
+    with pytest.raises(ValueError, match="pregrasp_offset"):
+        write_results(tmp_path / "bad", poses, scores, widths, T_robot_camera=T, pregrasp_offset=-0.1)
+
+
 def test_write_results_minimal_and_errors(tmp_path):
     poses, scores, widths, _ = _grasps(3)
     paths = write_results(tmp_path, poses, scores, widths, formats=("json",), name="g")
     assert list(paths) == ["json"] and paths["json"].name == "g.json"
     res = read_results(paths["json"])
-    assert "poses_robot" not in res and "contacts" not in res
+    assert "poses_robot" not in res and "contacts" not in res and "tcp_robot" not in res
     with pytest.raises(ValueError, match="widths"):
         write_results(tmp_path, poses, scores, widths[:2])
     with pytest.raises(ValueError, match="formats"):

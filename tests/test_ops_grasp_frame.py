@@ -18,23 +18,27 @@ from pcfgrasp.ops.grasp_frame import (
     GRID_CELLS,
     LATERAL_BINS,
     LATERAL_STEP,
+    closing_bins,
     grasp_frame_occupancy,
+    grid_cells,
 )
 
 
-def _reference(c: torch.Tensor, b: torch.Tensor, a: torch.Tensor, cloud: torch.Tensor) -> torch.Tensor:
+def _reference(c: torch.Tensor, b: torch.Tensor, a: torch.Tensor, cloud: torch.Tensor,
+               step: float = CLOSING_STEP) -> torch.Tensor:
     """One grasp and one point at a time, in float64."""
-    out = torch.zeros(c.shape[0], c.shape[1], GRID_CELLS, dtype=torch.float64)
+    bins = round(CLOSING_BINS * CLOSING_STEP / step)
+    out = torch.zeros(c.shape[0], c.shape[1], bins * LATERAL_BINS * APPROACH_BINS, dtype=torch.float64)
     for s in range(c.shape[0]):
         for g in range(c.shape[1]):
             x, z = b[s, g].double(), a[s, g].double()
             y = torch.linalg.cross(z, x)
             for p in cloud[s].double():
                 d = p - c[s, g].double()
-                i = math.floor((float(d @ x) - CLOSING_START) / CLOSING_STEP)
+                i = math.floor((float(d @ x) - CLOSING_START) / step)
                 j = math.floor(abs(float(d @ y)) / LATERAL_STEP)
                 k = math.floor((float(d @ z) - APPROACH_START) / APPROACH_STEP)
-                if 0 <= i < CLOSING_BINS and j < LATERAL_BINS and 0 <= k < APPROACH_BINS:
+                if 0 <= i < bins and j < LATERAL_BINS and 0 <= k < APPROACH_BINS:
                     out[s, g, (i * LATERAL_BINS + j) * APPROACH_BINS + k] += 1
     return out
 
@@ -55,6 +59,34 @@ def test_counts_match_a_brute_force_reference() -> None:
     assert got.shape == (2, 7, GRID_CELLS) and got.dtype == torch.float32
     assert got.sum() > 50  # the reference below is not trivially empty
     torch.testing.assert_close(got.double(), _reference(c, x, z, cloud), rtol=0, atol=0)
+
+
+@pytest.mark.parametrize("step", [0.005, 0.004])
+def test_finer_closing_cells_match_the_reference(step: float) -> None:
+    gen = torch.Generator().manual_seed(4)
+    c = torch.randn(2, 5, 3, generator=gen) * 0.03
+    cloud = torch.randn(2, 300, 3, generator=gen) * 0.04
+    x, z = _frames(2, 5, gen)
+    got = grasp_frame_occupancy(c, x, z, cloud, closing_step=step)
+    assert got.shape == (2, 5, grid_cells(step)) and grid_cells(step) == round(0.12 / step) * 8
+    assert got.sum() > 30
+    torch.testing.assert_close(got.double(), _reference(c, x, z, cloud, step), rtol=0, atol=0)
+    # the finer cells split the 1 cm cells: summing pairs of 5 mm cells gives the default counts
+    if step == 0.005:
+        fine = got.reshape(2, 5, 12, 2, LATERAL_BINS * APPROACH_BINS).sum(3).reshape(2, 5, GRID_CELLS)
+        assert torch.equal(fine, grasp_frame_occupancy(c, x, z, cloud))
+
+
+def test_closing_step_must_divide_the_grid() -> None:
+    assert closing_bins() == CLOSING_BINS and grid_cells() == GRID_CELLS
+    assert closing_bins(0.005) == 24
+    for bad in (0.007, 0.0, -0.01, 0.5, True):
+        with pytest.raises(ValueError, match="closing_step"):
+            closing_bins(bad)
+    one = torch.zeros(1, 1, 3)
+    with pytest.raises(ValueError, match="closing_step"):
+        x, z = one + torch.tensor([1.0, 0, 0]), one + torch.tensor([0, 0, 1.0])
+        grasp_frame_occupancy(one, x, z, one, 0.007)
 
 
 def test_known_cells_of_an_axis_aligned_grasp() -> None:

@@ -324,6 +324,14 @@ def test_plan_depth_npz_json_and_multipart_agree(client, planner, view) -> None:
     np.testing.assert_array_equal(plan.final_scores, ref.final_scores)
     np.testing.assert_allclose(plan.poses_robot, T @ plan.poses, atol=1e-12)
     np.testing.assert_array_equal(plan.T_robot_camera, T)
+    # the Franka TCP at the grasp and the pre-grasp (the planner's 10 cm), as the planner's own result
+    from pcfgrasp.arm import pregrasp_poses
+    from pcfgrasp.gripper import tcp_poses
+
+    np.testing.assert_allclose(plan.tcp_robot, tcp_poses(ref.poses_robot), atol=1e-12)
+    np.testing.assert_allclose(plan.pregrasp_tcp_robot, tcp_poses(pregrasp_poses(ref.poses_robot, 0.1)),
+                               atol=1e-12)
+    assert plan.pregrasp_offset == ref.pregrasp_offset == 0.1
     # float metres as JSON (a small crop keeps the body small) plans too
     r_json = client.post("/v1/plan/points", json={"points": obs.object_points((0.2, 1.8))[::4].tolist()},
                          params={"collision": "false", "max_grasps": "2"})
@@ -365,6 +373,21 @@ def test_options_are_checked(client, cloud) -> None:
     assert r.status_code == 200 and r.json()["metadata"]["config"]["completion_collision_min_points"] == 3
     r = client.post("/v1/plan/points?support_plane=false", content=body, headers=NPZ)
     assert r.status_code == 200 and r.json()["metadata"]["config"]["support_plane"] is False
+    # a pre-grasp farther than the checked approach path is refused; with a robot frame the TCP of a
+    # shorter one lies that far back along the approach
+    r = client.post("/v1/plan/points?collision=false&pregrasp_offset=0.3", content=body, headers=NPZ)
+    assert r.status_code == 200 and r.json()["pregrasp_offset"] == 0.3
+    r = client.post("/v1/plan/points?pregrasp_offset=0.3", content=body, headers=NPZ)
+    assert r.status_code == 400 and _one_line_error(r).startswith("pregrasp_offset")
+    T = np.eye(4)
+    T[:3, 3] = (0.5, 0.0, 0.6)
+    r = client.post("/v1/plan/points?collision=false&pregrasp_offset=0.05&max_grasps=3", headers=NPZ,
+                    content=_npz(points=cloud, T_robot_camera=T))
+    assert r.status_code == 200, r.text
+    plan = RemotePlan.from_document(r.json())
+    step = plan.tcp_robot[:, :3, 3] - plan.pregrasp_tcp_robot[:, :3, 3]
+    np.testing.assert_allclose(step, 0.05 * plan.poses_robot[:, :3, 2], atol=1e-12)
+    assert plan.pregrasp_offset == 0.05
     for query, message in (
         ("completion_collision_min_points=-1", "completion_collision_min_points: expected"),
         ("opening=half", "opening: expected one of"),

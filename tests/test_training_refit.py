@@ -95,10 +95,36 @@ def test_local_head_is_fitted_on_grid_counts_and_nothing_else_moves(data, varian
     _assert_evaluation_agrees(new, data, report)
 
 
+def test_local_head_with_finer_closing_cells(data, tmp_path) -> None:
+    torch.manual_seed(0)
+    model = build_model(tiny_grasp("pcf")).eval()
+    coarse = width_features(model, data, "val", stride=1, points_per_view=10_000, label_radius=0.005,
+                            local=True)
+    fine = width_features(model, data, "val", stride=1, points_per_view=10_000, label_radius=0.005,
+                          local=True, closing_step=0.005)
+    assert fine.feats.shape == (len(coarse.bins), 2 * 192) and torch.equal(fine.bins, coarse.bins)
+    # the same points, counted in cells half as long: pairs of fine cells add up to the coarse counts
+    pairs = torch.expm1(fine.feats).reshape(-1, 2, 12, 2, 8).sum(3).reshape(-1, 2 * 96)
+    torch.testing.assert_close(torch.log1p(pairs), coarse.feats)
+    config = WidthRefitConfig(train_split="val", val_split="val", train_stride=1, val_stride=1,
+                              points_per_view=10_000, epochs=60, batch_points=256, lr=1e-2, head="local",
+                              local_hidden=32, local_closing_step=0.005)
+    new, report = refit_width_head(model, data, config)
+    assert new.config.local_width_closing_step == 0.005
+    assert new.local_width.hidden1.in_sizes[0] == 2 * 192
+    assert report["after"]["width_accuracy"] > 0.8
+    _assert_evaluation_agrees(new, data, report)
+    # the step is saved with the network and comes back with it
+    again = load_model(save_model(new, tmp_path / "fine"))
+    assert again.config.local_width_closing_step == 0.005
+    with pytest.raises(ValueError, match="local_width_closing_step"):
+        type(new.config)(**{**new.config.__dict__, "local_width_closing_step": 0.007})
+
+
 @pytest.mark.parametrize(
     ("field", "value"),
     [("loss", "mse"), ("points_per_view", 0), ("head", "geometric"), ("local_hidden", 0),
-     ("lr_schedule", "step")],
+     ("lr_schedule", "step"), ("local_closing_step", 0.007)],
 )
 def test_refit_config_rejects_bad_values(field: str, value: object) -> None:
     with pytest.raises(ValueError, match=field):

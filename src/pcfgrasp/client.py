@@ -95,6 +95,12 @@ class RemotePlan:
         final_scores: (M,) scores after the score filter.
         contacts: (M, 3) contact points, camera frame.
         poses_robot: (M, 4, 4) the poses in the robot base frame, or ``None`` without ``T_robot_camera``.
+        tcp_robot: (M, 4, 4) Franka's tool centre point (``panda_hand_tcp``) at each grasp, robot base
+            frame: the pose to command a Franka controller with its default hand TCP (``None`` without
+            ``T_robot_camera``).
+        pregrasp_tcp_robot: (M, 4, 4) the same TCP at the pre-grasp, ``pregrasp_offset`` back along the
+            approach (move there first, open to ``openings``, then straight to ``tcp_robot``).
+        pregrasp_offset: that distance, metres (the planner's ``pregrasp_offset``).
         T_robot_camera: (4, 4) the camera pose in the robot base frame, or ``None``.
         object_ids: (M,) int64 object id per grasp in scene mode, else ``None``.
         timings: the planner's milliseconds per stage (``metadata.timings_ms``).
@@ -111,6 +117,9 @@ class RemotePlan:
     poses_robot: np.ndarray | None = None
     T_robot_camera: np.ndarray | None = None
     object_ids: np.ndarray | None = None
+    tcp_robot: np.ndarray | None = None
+    pregrasp_tcp_robot: np.ndarray | None = None
+    pregrasp_offset: float = 0.1
     timings: dict[str, Any] = field(default_factory=dict)
     info: dict[str, Any] = field(default_factory=dict)
     document: dict[str, Any] = field(default_factory=dict, repr=False)
@@ -148,6 +157,7 @@ class RemotePlan:
                 return np.array([g[frame]["pose"] for g in grasps], dtype=np.float64).reshape(m, 4, 4)
 
             T = doc.get("T_robot_camera")
+            tcp = T is not None and (m == 0 or "robot_tcp" in grasps[0])
             meta = dict(doc.get("metadata") or {})
             return cls(
                 poses=pose("camera"),
@@ -163,6 +173,10 @@ class RemotePlan:
                 timings=dict(meta.pop("timings_ms", {}) or {}),
                 info=meta,
                 document=dict(doc),
+                # documents written before 2026-12-25 have no TCP entries
+                tcp_robot=pose("robot_tcp") if tcp else None,
+                pregrasp_tcp_robot=pose("robot_pregrasp_tcp") if tcp else None,
+                pregrasp_offset=float(doc.get("pregrasp_offset", 0.1)),
             )
         except (KeyError, TypeError, ValueError, AttributeError) as exc:
             raise ValueError(f"document: not a pcfgrasp-grasps document ({type(exc).__name__}: {exc})") \
@@ -183,7 +197,8 @@ class RemotePlan:
 
         return RemotePlan(self.poses[keep], self.widths[keep], self.openings[keep], self.scores[keep],
                           self.final_scores[keep], self.contacts[keep], sub(self.poses_robot),
-                          self.T_robot_camera, self.object_ids[keep], self.timings, self.info, self.document)
+                          self.T_robot_camera, self.object_ids[keep], self.timings, self.info, self.document,
+                          sub(self.tcp_robot), sub(self.pregrasp_tcp_robot), self.pregrasp_offset)
 
 
 def _npz(arrays: Mapping[str, Any]) -> bytes:

@@ -169,6 +169,7 @@ class OraclePlanner:
             indices=sel,
             poses_robot=lab.transforms[good][sel],
             T_robot_camera=T_rc,
+            pregrasp_offset=cfg.pregrasp_offset,
             timings={"labels": (t1 - t0) * 1e3, "filters": (t2 - t1) * 1e3, "total": (t2 - t0) * 1e3},
             info={"method": "oracle", "trained": False, "weights": None, "network": "oracle",
                   "n_candidates": len(lab), "n_label_successes": int(lab.success.sum()),

@@ -71,7 +71,8 @@ class PlannerConfig:
             neighbouring objects). The scene is the observation's ``scene_points``, else every valid depth
             pixel (depth input) or every labelled point (scene point clouds), else the object points;
             only its part within the hand's reach of the object is checked.
-        collision_approach: approach path length checked.
+        collision_approach: approach path length checked, metres (at least ``pregrasp_offset``: the robot's
+            straight move from the pre-grasp must lie inside the checked path).
         collision_margin: clearance added around the hand.
         collision_min_points: scene points that make a collision (tolerates isolated depth noise).
         collision_max_points: the scene cloud is reduced to a random subset of this many points first.
@@ -98,7 +99,8 @@ class PlannerConfig:
             hand would close on nothing); 0 turns the check off.
         reachability: reject grasps the Panda cannot reach (IK of pre-grasp and grasp, verified by forward
             kinematics; :func:`~pcfgrasp.inference.filters.reachability_filter`). Needs ``T_robot_camera``.
-        pregrasp_offset: pre-grasp distance behind the grasp along -approach.
+        pregrasp_offset: pre-grasp distance behind the grasp along -approach, metres: where the
+            reachability filter solves the pre-grasp and where the results' pre-grasp TCP poses lie.
 
     Runtime:
         threads: torch's intra-op CPU threads while a call plans (restored afterwards): 0 (default)
@@ -187,6 +189,12 @@ class PlannerConfig:
             if getattr(self, name) is not None:
                 put(self, name, check_number(getattr(self, name), name, 0.0, what=_DISTANCE))
         put(self, "robot_base_xy", _xy(self.robot_base_xy))
+        if self.collision and self.pregrasp_offset > self.collision_approach + 1e-12:
+            raise ValueError(
+                f"pregrasp_offset: {self.pregrasp_offset} m exceeds collision_approach "
+                f"({self.collision_approach} m): the straight move from the pre-grasp would leave the path "
+                "the collision filter checks; raise collision_approach too"
+            )
 
     def replace(self, **changes: Any) -> PlannerConfig:
         """A copy with some fields changed (validated again)."""

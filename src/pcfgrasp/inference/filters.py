@@ -549,11 +549,12 @@ def support_clearance(
     if not math.isfinite(approach_distance) or approach_distance < 0:
         raise ValueError(
             f"approach_distance: expected a non-negative distance in metres, got {approach_distance}")
-    out = np.empty(len(poses))
+    # the boxes' corners at opening 0; a finger's corners move by +-opening / 2 along x
     corner = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
-    for m in range(len(poses)):
-        boxes = gripper_boxes(float(op[m]), approach_distance, 0.0, gripper)
-        pts = np.concatenate([b[corner, [0, 1, 2]] for b in boxes])  # (24, 3) gripper frame
-        world = pts @ poses[m, :3, :3].T + poses[m, :3, 3]
-        out[m] = float((world @ pl[:3] + pl[3]).min())
-    return out
+    boxes = gripper_boxes(0.0, approach_distance, 0.0, gripper)
+    pts = np.concatenate([b[corner, [0, 1, 2]] for b in boxes])  # (24, 3) gripper frame
+    side = np.repeat([0.0, 1.0, -1.0], len(corner))  # hand, finger +x, finger -x
+    rot = poses[:, :3, :3]
+    normal = np.einsum("mij,i->mj", rot, pl[:3])  # (M, 3) the plane's normal in each gripper frame
+    height = pts @ normal.T + side[:, None] * (op / 2 * normal[:, 0])  # (24, M)
+    return (height + (poses[:, :3, 3] @ pl[:3] + pl[3])).min(axis=0)

@@ -501,6 +501,7 @@ class GraspPlanner:
             poses_robot=None if poses_robot_all is None else poses_robot_all[idx],
             T_robot_camera=T,
             joints=joints,
+            pregrasp_offset=cfg.pregrasp_offset,
             timings=timings,
             info={
                 "n_input_points": len(obj),

@@ -826,6 +826,7 @@ def read_results(path: PathLike) -> dict[str, Any]:
     Returns:
         A dict with ``poses_camera`` (M, 4, 4), ``scores``, ``final_scores``, ``widths`` (not in the
         GraspNet file), ``openings`` (M,), and where stored ``contacts`` (M, 3), ``poses_robot``,
+        ``tcp_robot``, ``pregrasp_tcp_robot`` (M, 4, 4), ``pregrasp_offset`` (metres),
         ``T_robot_camera``, ``metadata``, ``object_ids`` (M,) int64 (scene results; the GraspNet file
         always has its object-id column); for a GraspNet file also ``graspnet`` (M, 17).
     """
@@ -856,9 +857,14 @@ def read_results(path: PathLike) -> dict[str, Any]:
             res["contacts"] = np.array([g["contact"] for g in grasps], dtype=np.float64)
         if doc.get("T_robot_camera") is not None:
             res["T_robot_camera"] = np.array(doc["T_robot_camera"], dtype=np.float64)
-            res["poses_robot"] = np.array([g["robot"]["pose"] for g in grasps], dtype=np.float64).reshape(
-                -1, 4, 4
-            )
+            for key, entry in (("poses_robot", "robot"), ("tcp_robot", "robot_tcp"),
+                               ("pregrasp_tcp_robot", "robot_pregrasp_tcp")):
+                if not grasps or entry in grasps[0]:  # files written before 2026-12-25 lack the TCP entries
+                    res[key] = np.array([g[entry]["pose"] for g in grasps], dtype=np.float64).reshape(
+                        -1, 4, 4
+                    )
+        if "pregrasp_offset" in doc:
+            res["pregrasp_offset"] = float(doc["pregrasp_offset"])
         return res
     if ext == ".npz":
         loaded = _np_load(p, allow_pickle=False)

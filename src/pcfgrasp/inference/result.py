@@ -57,6 +57,8 @@ class PlanResult:
         T_robot_camera: (4, 4) camera pose in the robot base frame, or ``None``.
         joints: (M, 7) Panda joint angles (radians) of the grasp poses when the reachability filter ran,
             else ``None``.
+        pregrasp_offset: the planner's pre-grasp distance, metres (``PlannerConfig.pregrasp_offset``):
+            where :meth:`save` puts the pre-grasp TCP poses.
         timings: milliseconds per stage (see :data:`STAGES`).
         info: counts and settings: ``n_input_points``, ``n_candidates`` (network grasps), ``n_checked``
             (grasps the lazy filters checked), ``n_collisions``, ``n_unreachable``, ``precision``,
@@ -76,6 +78,7 @@ class PlanResult:
     poses_robot: np.ndarray | None = None
     T_robot_camera: np.ndarray | None = None
     joints: np.ndarray | None = None
+    pregrasp_offset: float = 0.1
     timings: dict[str, float] = field(default_factory=dict)
     info: dict[str, Any] = field(default_factory=dict)
 
@@ -115,7 +118,7 @@ class PlanResult:
         written = write_results(
             out_dir, self.poses, self.scores, self.widths, final_scores=self.final_scores,
             contacts=self.contacts, T_robot_camera=self.T_robot_camera, name=name, formats=formats,
-            metadata=self._metadata(metadata), openings=self.openings,
+            metadata=self._metadata(metadata), openings=self.openings, pregrasp_offset=self.pregrasp_offset,
         )
         cloud = Path(out_dir) / f"{name}_cloud.npz"
         arrays = {"points": self.points, "mean": self.mean}
@@ -138,6 +141,7 @@ class PlanResult:
         return grasps_document(
             self.poses, self.scores, self.widths, final_scores=self.final_scores, contacts=self.contacts,
             T_robot_camera=self.T_robot_camera, metadata=self._metadata(metadata), openings=self.openings,
+            pregrasp_offset=self.pregrasp_offset,
         )
 
     def _metadata(self, metadata: Mapping[str, Any] | None) -> dict[str, Any]:

@@ -37,12 +37,15 @@ class ScenePlan:
             points, ...): one line each, as the single-object planner would raise it.
         T_robot_camera: (4, 4) camera pose in the robot base frame, or ``None``.
         timings: ``{"total": ms}`` for the whole scene.
+        pregrasp_offset: the planner's pre-grasp distance, metres (where :meth:`save` puts the pre-grasp
+            TCP poses).
     """
 
     results: dict[int, PlanResult]
     skipped: dict[int, str] = field(default_factory=dict)
     T_robot_camera: np.ndarray | None = None
     timings: dict[str, float] = field(default_factory=dict)
+    pregrasp_offset: float = 0.1
 
     def __len__(self) -> int:
         return sum(len(r) for r in self.results.values())
@@ -107,6 +110,7 @@ class ScenePlan:
             out_dir, a["poses"], a["scores"], a["widths"], final_scores=a["final_scores"],
             contacts=a["contacts"], T_robot_camera=self.T_robot_camera, object_id=a["object_ids"], name=name,
             formats=formats, metadata=self._metadata(metadata), openings=a["openings"],
+            pregrasp_offset=self.pregrasp_offset,
         )
         cloud = Path(out_dir) / f"{name}_cloud.npz"
         arrays: dict[str, np.ndarray] = {}
@@ -131,7 +135,7 @@ class ScenePlan:
         return grasps_document(
             a["poses"], a["scores"], a["widths"], final_scores=a["final_scores"], contacts=a["contacts"],
             T_robot_camera=self.T_robot_camera, object_id=a["object_ids"], metadata=self._metadata(metadata),
-            openings=a["openings"],
+            openings=a["openings"], pregrasp_offset=self.pregrasp_offset,
         )
 
     def _metadata(self, metadata: Mapping[str, Any] | None) -> dict[str, Any]:
@@ -192,4 +196,4 @@ def plan_scene(
         except ValueError as exc:  # this object is unusable (too few points, ...): the others still plan
             skipped[oid] = " ".join(str(exc).split())
     return ScenePlan(results, skipped, observation.T_robot_camera,
-                     {"total": (time.perf_counter() - t0) * 1e3})
+                     {"total": (time.perf_counter() - t0) * 1e3}, planner.config.pregrasp_offset)

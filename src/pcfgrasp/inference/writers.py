@@ -5,6 +5,9 @@ service also answers with), an NPZ file and a GraspNet-API ``GraspGroup`` array
 (:func:`pcfgrasp.inference.graspnet.poses_to_graspnet`); :func:`pcfgrasp.inference.readers.read_results`
 reads them back. Frames: ``camera`` is the OpenCV camera frame of the input (x right, y down, z forward),
 ``robot`` the robot base frame; gripper frame ACRONYM (origin at the hand base, +z approach, +x closing).
+With a robot frame the results also hold what a Franka controller commands: each grasp's tool centre point
+(``panda_hand_tcp``, :func:`pcfgrasp.gripper.tcp_poses`) and the TCP at the pre-grasp, ``pregrasp_offset``
+back along the approach (:func:`pcfgrasp.arm.pregrasp_poses`), both in the robot base frame.
 Units: metres.
 """
 
@@ -17,13 +20,19 @@ from typing import Any
 
 import numpy as np
 
+from pcfgrasp.arm import pregrasp_poses
 from pcfgrasp.geometry.grasp import GRIPPER_DEPTH, opening_from_width
 from pcfgrasp.geometry.transforms import matrix_to_quaternion
+from pcfgrasp.gripper import tcp_poses
 from pcfgrasp.inference.graspnet import GRASPNET_DEPTH, poses_to_graspnet
 
 __all__ = ["grasps_document", "write_depth_png", "write_pcd", "write_point_cloud", "write_results"]
 
 PathLike = str | Path
+
+#: The pre-grasp distance of results written without one, metres (the planner's default
+#: ``PlannerConfig.pregrasp_offset``).
+DEFAULT_PREGRASP_OFFSET = 0.1
 
 
 def _points_array(points: object, name: str) -> np.ndarray:
@@ -115,6 +124,7 @@ def _result_arrays(
     T_robot_camera: np.ndarray | None,
     object_id: int | np.ndarray,
     openings: object,
+    pregrasp_offset: float = DEFAULT_PREGRASP_OFFSET,
 ) -> dict[str, Any]:
     """The validated float64 / int64 arrays of :func:`write_results` (see its Args), shared by the writers."""
     poses = np.asarray(poses, dtype=np.float64)
@@ -145,10 +155,17 @@ def _result_arrays(
     if ids.dtype.kind not in "iu" or ids.shape not in ((), (m,)):
         raise ValueError(f"object_id: expected an integer or ({m},) integers, got {ids!r}")
     ids = np.broadcast_to(ids.astype(np.int64), (m,))
+    off = pregrasp_offset
+    if isinstance(off, bool) or not isinstance(off, int | float) or not (0.0 <= off < np.inf):
+        raise ValueError(f"pregrasp_offset: expected a distance >= 0 in metres, got {pregrasp_offset!r}")
+    robot = None if T is None else T @ poses
+    tcp = None if robot is None else tcp_poses(robot).reshape(m, 4, 4)
+    pre = None if robot is None else tcp_poses(pregrasp_poses(robot, off)).reshape(m, 4, 4)
     return {
         "poses": poses, "scores": s, "widths": w, "final_scores": fs, "contacts": c, "T": T,
         "openings": op, "ids": ids, "with_ids": bool(m and (ids >= 0).any()),
-        "poses_robot": None if T is None else T @ poses,
+        "poses_robot": robot, "pregrasp_offset": float(off),
+        "tcp_robot": tcp, "pregrasp_tcp_robot": pre,
     }
 
 
@@ -171,6 +188,8 @@ def _document(a: Mapping[str, Any], meta: Mapping[str, Any]) -> dict[str, Any]:
             g["contact"] = c[i].tolist()
         if poses_robot is not None:
             g["robot"] = _pose_entry(poses_robot[i])
+            g["robot_tcp"] = _pose_entry(a["tcp_robot"][i])
+            g["robot_pregrasp_tcp"] = _pose_entry(a["pregrasp_tcp_robot"][i])
         grasps.append(g)
     doc: dict[str, Any] = {
         "format": "pcfgrasp-grasps",
@@ -181,9 +200,12 @@ def _document(a: Mapping[str, Any], meta: Mapping[str, Any]) -> dict[str, Any]:
             "robot": "robot base frame (only with T_robot_camera)",
             "gripper": "ACRONYM Panda: origin at the hand base, +z approach, +x closing; "
             f"finger pads at z = {GRIPPER_DEPTH}",
+            "tcp": f"Franka Hand TCP (panda_hand_tcp): panda_hand moved {GRIPPER_DEPTH} m along its z, the "
+            "point between the finger pads; fingers close along its y (robot_tcp, robot_pregrasp_tcp)",
         },
         "quaternion_order": "xyzw",
         "T_robot_camera": None if a["T"] is None else a["T"].tolist(),
+        "pregrasp_offset": a["pregrasp_offset"],
         "metadata": dict(meta),
         "grasps": grasps,
     }
@@ -206,25 +228,30 @@ def grasps_document(
     object_id: int | np.ndarray = -1,
     metadata: Mapping[str, Any] | None = None,
     openings: object = None,
+    pregrasp_offset: float = DEFAULT_PREGRASP_OFFSET,
 ) -> dict[str, Any]:
     """The JSON document that :func:`write_results` writes as ``<name>.json``, as a dict.
 
     Layout: ``format`` ("pcfgrasp-grasps"), ``version`` (1), ``units``, ``frames``, ``quaternion_order``
-    ("xyzw"), ``T_robot_camera`` ((4, 4) nested lists or ``None``), ``metadata`` and ``grasps``, one entry per
+    ("xyzw"), ``T_robot_camera`` ((4, 4) nested lists or ``None``), ``pregrasp_offset`` (metres),
+    ``metadata`` and ``grasps``, one entry per
     grasp in rank order with ``rank``, ``score``, ``final_score``, ``width`` and ``opening`` (metres),
     ``camera`` (``pose`` 4x4, ``position`` (3,), ``quaternion_xyzw`` (4,)), and where they apply ``contact``
-    (camera frame), ``robot`` (the same pose entry in the robot base frame) and ``object_id``; scene results
+    (camera frame), ``robot`` (the same pose entry in the robot base frame), ``robot_tcp`` and
+    ``robot_pregrasp_tcp`` (the Franka TCP at the grasp and at the pre-grasp, robot base frame) and
+    ``object_id``; scene results
     add ``objects`` (``{id: {"first": i, "count": n}}``). Every value is a plain JSON number, string, list or
     dict (no NaN: non-finite arrays are refused).
 
     Args:
-        poses, scores, widths, final_scores, contacts, T_robot_camera, object_id, metadata, openings: as
-            :func:`write_results`.
+        poses, scores, widths, final_scores, contacts, T_robot_camera, object_id, metadata, openings,
+            pregrasp_offset: as :func:`write_results`.
 
     Returns:
         The document (``json.dumps(doc, allow_nan=False)`` serialises it).
     """
-    a = _result_arrays(poses, scores, widths, final_scores, contacts, T_robot_camera, object_id, openings)
+    a = _result_arrays(poses, scores, widths, final_scores, contacts, T_robot_camera, object_id, openings,
+                       pregrasp_offset)
     return _document(a, metadata or {})
 
 
@@ -243,6 +270,7 @@ def write_results(
     metadata: Mapping[str, Any] | None = None,
     graspnet_depth: float = GRASPNET_DEPTH,
     openings: object = None,
+    pregrasp_offset: float = DEFAULT_PREGRASP_OFFSET,
 ) -> dict[str, Path]:
     """Write planned grasps as JSON, NPZ and/or a GraspNet-API array.
 
@@ -266,11 +294,15 @@ def write_results(
         openings: (M,) commanded finger openings in metres, written as each grasp's ``opening`` (and the
             GraspNet width); default ``min(width + 0.005, 0.08)`` from ``widths``.
             :meth:`PlanResult.save <pcfgrasp.inference.result.PlanResult.save>` passes the planner's own.
+        pregrasp_offset: with ``T_robot_camera``, the pre-grasp TCP poses lie this many metres back along
+            each grasp's approach (default 0.1; ``PlanResult.save`` passes the planner's
+            ``pregrasp_offset``).
 
     Returns:
         ``{format: path}`` of the files written. The JSON file is :func:`grasps_document`'s document.
     """
-    a = _result_arrays(poses, scores, widths, final_scores, contacts, T_robot_camera, object_id, openings)
+    a = _result_arrays(poses, scores, widths, final_scores, contacts, T_robot_camera, object_id, openings,
+                       pregrasp_offset)
     unknown = set(formats) - {"json", "npz", "graspnet"}
     if unknown:
         raise ValueError(f"formats: unknown {sorted(unknown)} (expected json, npz, graspnet)")
@@ -299,6 +331,9 @@ def write_results(
         if a["T"] is not None:
             arrays["T_robot_camera"] = a["T"]
             arrays["poses_robot"] = a["poses_robot"]
+            arrays["tcp_robot"] = a["tcp_robot"]
+            arrays["pregrasp_tcp_robot"] = a["pregrasp_tcp_robot"]
+            arrays["pregrasp_offset"] = np.array(a["pregrasp_offset"])
         path = out / f"{name}.npz"
         np.savez(path, **arrays)
         written["npz"] = path

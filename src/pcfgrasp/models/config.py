@@ -24,6 +24,7 @@ from typing import Any, TypeVar
 
 import yaml
 
+from pcfgrasp.ops.grasp_frame import closing_bins
 from pcfgrasp.validation import check_choice, check_int
 
 #: The variants of the grasp network (the paper's Table III).
@@ -349,6 +350,9 @@ class GraspNetConfig(_Serialisable):
             :func:`pcfgrasp.ops.grasp_frame.grasp_frame_occupancy`; why: ``docs/measurements.md``,
             section "Width head"). The ``"features"`` head is kept either way.
         local_width_hidden: hidden width of the two layers of the ``"local"`` width head.
+        local_width_closing_step: length of the ``"local"`` head's grid cells along the closing axis,
+            metres; it must divide the grid's 12 cm (1 cm, the default, for every head fitted before
+            2026-12-25; a finer step resolves widths below the 8 mm width bins).
         local_width_points: in eval mode the ``"local"`` head predicts the widths of this many
             highest-scored points (the grasps a planner tries) and the ``"features"`` head those of the
             rest, because the grid costs a pass over every (grasp, point) pair; 0 = every point (as in
@@ -379,6 +383,7 @@ class GraspNetConfig(_Serialisable):
     width_dropout: float = 0.0
     width_head: str = "features"
     local_width_hidden: int = 256
+    local_width_closing_step: float = 0.01
     local_width_points: int = 512
     fps_mode: str = "exact"
     pregroup: bool = True
@@ -407,6 +412,7 @@ class GraspNetConfig(_Serialisable):
             _set(self, name, _prob(getattr(self, name), name))
         check_choice(self.width_head, "width_head", WIDTH_HEADS)
         check_int(self.local_width_hidden, "local_width_hidden")
+        closing_bins(self.local_width_closing_step, "local_width_closing_step")  # divides the grid
         check_int(self.local_width_points, "local_width_points", minimum=0)
         check_choice(self.fps_mode, "fps_mode", FPS_MODES)
         if not isinstance(self.pregroup, bool):

@@ -49,7 +49,7 @@ from pcfgrasp.models.pointnet2 import (
     SetAbstractionMSG,
     _check_points,
 )
-from pcfgrasp.ops.grasp_frame import GRID_CELLS, grasp_frame_occupancy
+from pcfgrasp.ops.grasp_frame import CLOSING_STEP, grasp_frame_occupancy, grid_cells
 
 __all__ = ["STAGES", "GraspHeads", "GraspNet", "GraspNetOutput", "LocalWidthHead", "decode_grasps"]
 
@@ -183,30 +183,38 @@ class LocalWidthHead(nn.Module):
         clouds: how many clouds are counted (2: observed and completion points; 1: observed only, for
             the ``pointnet`` variant).
         hidden: width of the two hidden layers.
+        closing_step: length of the grid's closing-axis cells, metres (1 cm, the default, for every head
+            trained before 2026-12-25; it must divide the grid's 12 cm).
 
     :meth:`forward` maps contacts, baselines and approaches ``(B, K, 3)`` and ``clouds`` ``(B, M_i, 3)``
     (one frame, metres) to ``(B, K, 10)`` width-bin logits.
     """
 
-    def __init__(self, clouds: int, hidden: int = 256) -> None:
+    def __init__(self, clouds: int, hidden: int = 256, closing_step: float = CLOSING_STEP) -> None:
         super().__init__()
         if isinstance(clouds, bool) or not isinstance(clouds, int) or clouds < 1:
             raise ValueError(f"clouds: expected a positive number of clouds, got {clouds!r}")
         self.clouds = clouds
-        self.hidden1 = PointConv(clouds * GRID_CELLS, hidden)
+        self.closing_step = float(closing_step)
+        self.hidden1 = PointConv(clouds * grid_cells(closing_step), hidden)
         self.hidden2 = PointConv(hidden, hidden)
         self.out = PointConv(hidden, NUM_WIDTH_BINS, bn=False, relu=False)
 
     @staticmethod
     def grid_counts(
-        contacts: torch.Tensor, baseline: torch.Tensor, approach: torch.Tensor, clouds: list[torch.Tensor]
+        contacts: torch.Tensor,
+        baseline: torch.Tensor,
+        approach: torch.Tensor,
+        clouds: list[torch.Tensor],
+        closing_step: float = CLOSING_STEP,
     ) -> torch.Tensor:
-        """The head's input: ``log1p`` of every cloud's grid counts, concatenated, ``(B, K, clouds * 96)``."""
-        counts = [grasp_frame_occupancy(contacts, baseline, approach, c) for c in clouds]
+        """The head's input: ``log1p`` of every cloud's grid counts, concatenated,
+        ``(B, K, clouds * grid_cells(closing_step))`` (96 cells per cloud with the default 1 cm step)."""
+        counts = [grasp_frame_occupancy(contacts, baseline, approach, c, closing_step) for c in clouds]
         return torch.log1p(torch.cat(counts, dim=-1))
 
     def classify(self, grid: torch.Tensor) -> torch.Tensor:
-        """Width-bin logits ``(..., 10)`` from :meth:`grid_counts` rows ``(..., clouds * 96)``."""
+        """Width-bin logits ``(..., 10)`` from :meth:`grid_counts` rows ``(..., clouds * cells)``."""
         return self.out(self.hidden2(self.hidden1(grid)))
 
     def forward(
@@ -218,7 +226,8 @@ class LocalWidthHead(nn.Module):
     ) -> torch.Tensor:
         if len(clouds) != self.clouds:
             raise ValueError(f"clouds: expected {self.clouds} point clouds, got {len(clouds)}")
-        return self.classify(self.grid_counts(contacts, baseline, approach, clouds)).float()
+        grid = self.grid_counts(contacts, baseline, approach, clouds, self.closing_step)
+        return self.classify(grid).float()
 
 
 class GraspNet(nn.Module):
@@ -273,7 +282,8 @@ class GraspNet(nn.Module):
                                 config.score_dropout, config.width_dropout)
         self.local_width: LocalWidthHead | None = None
         if config.width_head == "local":
-            self.local_width = LocalWidthHead(2 if config.uses_completion else 1, config.local_width_hidden)
+            self.local_width = LocalWidthHead(2 if config.uses_completion else 1, config.local_width_hidden,
+                                              config.local_width_closing_step)
 
     # ------------------------------------------------------------------------------- freezing
 

@@ -32,6 +32,7 @@ __all__ = [
     "STATE_FILE",
     "TRAIN_CONFIG_FILE",
     "WeightsNotFoundError",
+    "completion_source",
     "find_checkpoint",
     "is_checkpoint",
     "load_pretrained",
@@ -82,6 +83,29 @@ def pretrained_paths(name: str = "default", directory: str | Path | None = None)
     return {part: root / f"{name}_{part}.safetensors" for part in ("grasp", "completion")}
 
 
+def completion_source(
+    name: str, directory: str | Path | None = None, shared: str | None = None
+) -> tuple[Path, str | None]:
+    """Where the completion network of the grasp weights ``name`` comes from, in order of precedence.
+
+    ``<name>_completion.safetensors`` when present, else ``<shared>_completion.safetensors`` when
+    ``shared`` names installed weights to share (the name a grasp file stores,
+    :func:`pcfgrasp.models.build.read_completion_weights`), else the shared
+    ``default_completion.safetensors``. Loading (:func:`pretrained_files`) and exporting
+    (:func:`pcfgrasp.training.export.export_run`) both resolve it here.
+
+    Returns:
+        ``(path, shared name or None)``: the file (which may not exist, except the first) and the name to
+        store in the grasp file (``None`` for its own file or the default one).
+    """
+    own = pretrained_paths(name, directory)["completion"]
+    if own.is_file():
+        return own, None
+    if shared is not None:
+        return pretrained_paths(shared, directory)["completion"], shared
+    return pretrained_paths("default", directory)["completion"], None
+
+
 def pretrained_files(name: str = "default", directory: str | Path | None = None) -> tuple[Path, Path | None]:
     """The installed files of the shipped weights ``name``: ``(grasp file, completion file or None)``.
 
@@ -102,19 +126,18 @@ def pretrained_files(name: str = "default", directory: str | Path | None = None)
             f"name: pretrained weights {name!r} are not installed (no {grasp}); "
             + _TRAIN_HINT.format(path=grasp)
         )
-    completion = paths["completion"] if paths["completion"].is_file() else None
-    named = read_completion_weights(grasp) if completion is None else None
+    named = None if paths["completion"].is_file() else read_completion_weights(grasp)
+    completion, _ = completion_source(name, directory, named)
     if named is not None:
-        completion = pretrained_paths(named, directory)["completion"]
         if not completion.is_file():
             raise WeightsNotFoundError(
                 f"name: the pretrained weights {name!r} are to be loaded with the completion network "
                 f"{named!r}, which is not installed (no {completion})"
             )
-    if completion is None and getattr(read_config(grasp), "variant", "pointnet") != "pointnet":
-        # shipped grasp weights share the default completion network (saved without their own copy)
-        shared = pretrained_paths("default", directory)["completion"]
-        completion = shared if shared.is_file() else None
+        return grasp, completion
+    if completion != paths["completion"] and getattr(read_config(grasp), "variant", "pointnet") == "pointnet":
+        return grasp, None  # the shared default completion network is for variants that have one
+    return grasp, (completion if completion.is_file() else None)
     return grasp, completion
 
 

@@ -544,6 +544,7 @@ class CGNPlanner:
             poses_robot=None if sel.poses_robot is None else sel.poses_robot[idx],
             T_robot_camera=obs.T_robot_camera,
             joints=sel.joints,
+            pregrasp_offset=cfg.pregrasp_offset,
             timings=timings,
             info={
                 "method": "cgn",

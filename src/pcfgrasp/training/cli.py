@@ -218,6 +218,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     r.add_argument("--head", choices=("features", "local"), default="features",
                    help="refit the network's own width head (default) or fit a local width head")
     r.add_argument("--local-hidden", type=int, default=256, metavar="N", help="hidden width of a local head")
+    r.add_argument("--closing-step", type=float, default=0.01, metavar="M",
+                   help="closing-axis cell of a local head's grid, metres (default 0.01; must divide 0.12)")
     r.add_argument("--lr", type=float, default=1e-3, help="AdamW learning rate")
     r.add_argument("--lr-schedule", choices=("constant", "cosine"), default="constant",
                    help="keep the rate (default) or decay it to 0 over the epochs")
@@ -430,6 +432,7 @@ def _refit_width(args: argparse.Namespace) -> int:
         label_radius=args.label_radius,
         head=args.head,
         local_hidden=args.local_hidden,
+        local_closing_step=args.closing_step,
         lr=args.lr,
         lr_schedule=args.lr_schedule,
     )

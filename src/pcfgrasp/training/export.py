@@ -51,7 +51,7 @@ def export_run(
     from safetensors.torch import load_file
 
     from pcfgrasp.models import CompletionNet, GraspNet, load_model, read_config, save_model
-    from pcfgrasp.models.pretrained import pretrained_paths, resolve_model_checkpoint
+    from pcfgrasp.models.pretrained import completion_source, pretrained_paths, resolve_model_checkpoint
 
     if own_completion and share_completion is not None:
         raise ValueError("share_completion: not with own_completion (a network has its own or shares one)")
@@ -72,10 +72,7 @@ def export_run(
     if model.completion is not None and own_completion:
         written.append(save_model(model.completion, paths["completion"], dtype=dtype))
     elif model.completion is not None:
-        shared = paths["completion"] if paths["completion"].is_file() else None
-        if shared is None and share_completion is not None:
-            shared, named = pretrained_paths(share_completion, weights_dir)["completion"], share_completion
-        shared = shared or pretrained_paths("default", weights_dir)["completion"]
+        shared, named = completion_source(name, weights_dir, share_completion)
         if not shared.is_file():
             raise FileNotFoundError(
                 f"run: no completion weights to share at {shared}; export those first or pass own_completion"

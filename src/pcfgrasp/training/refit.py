@@ -41,6 +41,7 @@ from torch import nn
 
 from pcfgrasp.geometry import WIDTH_BIN_VALUES, WIDTH_BIN_WEIGHTS
 from pcfgrasp.models.grasp_net import GraspNet, LocalWidthHead
+from pcfgrasp.ops.grasp_frame import CLOSING_STEP, closing_bins
 from pcfgrasp.training.dataset import TrainingSamples, ViewDataset, collate_views
 from pcfgrasp.training.evaluate import strided_view_indices
 from pcfgrasp.training.labels import DEFAULT_LABEL_RADIUS, expand_contact_pairs, point_labels
@@ -72,6 +73,8 @@ class WidthRefitConfig:
         head: ``"features"`` (refit the network's own width head on its per-point features) or
             ``"local"`` (fit a :class:`~pcfgrasp.models.grasp_net.LocalWidthHead` on grid counts).
         local_hidden: hidden width of the ``"local"`` head.
+        local_closing_step: closing-axis cell length of the ``"local"`` head's grid, metres
+            (:attr:`pcfgrasp.models.config.GraspNetConfig.local_width_closing_step`).
     """
 
     # data
@@ -94,6 +97,7 @@ class WidthRefitConfig:
     # which head
     head: str = "features"
     local_hidden: int = 256
+    local_closing_step: float = 0.01
 
     def __post_init__(self) -> None:
         for name in ("train_split", "val_split"):
@@ -116,6 +120,7 @@ class WidthRefitConfig:
                              f"got {self.lr_schedule!r}")
         if self.head not in WIDTH_REFIT_HEADS:
             raise ValueError(f"head: expected one of {WIDTH_REFIT_HEADS}, got {self.head!r}")
+        closing_bins(self.local_closing_step, "local_closing_step")
         if self.loss not in WIDTH_REFIT_LOSSES:
             raise ValueError(f"loss: expected one of {WIDTH_REFIT_LOSSES}, got {self.loss!r}")
 
@@ -153,6 +158,7 @@ def width_features(
     batch_views: int = 8,
     progress: bool = False,
     local: bool = False,
+    closing_step: float = CLOSING_STEP,
 ) -> WidthFeatures:
     """Run the frozen network over every ``stride``-th view of ``split`` and keep positive points' features.
 
@@ -167,6 +173,7 @@ def width_features(
         progress: show a progress bar.
         local: keep the grid counts of the observed (and completion) points in each point's predicted
             grasp frame instead of its backbone features.
+        closing_step: the grid's closing-axis cell length with ``local``, metres.
 
     Returns:
         :class:`WidthFeatures` (on the CPU).
@@ -208,7 +215,7 @@ def width_features(
                 if local:
                     grid = LocalWidthHead.grid_counts(
                         xyz0[b : b + 1, idx].float(), baseline[b : b + 1, idx], approach[b : b + 1, idx],
-                        [c[b : b + 1] for c in clouds],
+                        [c[b : b + 1] for c in clouds], closing_step,
                     )
                     feats.append(grid[0].cpu())
                 else:
@@ -237,9 +244,10 @@ class _Classify(nn.Module):
         return self.head.classify(grid)
 
 
-def _with_local_head(model: nn.Module, hidden: int) -> GraspNet:
+def _with_local_head(model: nn.Module, hidden: int, closing_step: float = CLOSING_STEP) -> GraspNet:
     """A CPU copy of ``model`` whose config asks for a new (untrained) local width head."""
-    config = dataclasses.replace(model.config, width_head="local", local_width_hidden=hidden)
+    config = dataclasses.replace(model.config, width_head="local", local_width_hidden=hidden,
+                                 local_width_closing_step=closing_step)
     completion = copy.deepcopy(model.completion) if model.completion is not None else None
     net = GraspNet(config, completion=completion)
     missing, unexpected = net.load_state_dict(
@@ -296,7 +304,7 @@ def refit_width_head(
     _check_network(model)
     local = config.head == "local"
     common = dict(label_radius=config.label_radius, seed=config.seed, batch_views=config.batch_views,
-                  local=local)
+                  local=local, closing_step=config.local_closing_step)
     train_rows = width_features(
         model, data_root, config.train_split, config.train_stride, config.points_per_view, **common,
         progress=progress,
@@ -309,7 +317,7 @@ def refit_width_head(
         raise ValueError(f"data_root: the {config.train_split!r} split has no positive point to fit on")
     if local:
         before = _head_metrics(None, val_rows)
-        net = _with_local_head(model, config.local_hidden)
+        net = _with_local_head(model, config.local_hidden, config.local_closing_step)
         head: nn.Module = _Classify(net.local_width)
     else:
         net = copy.deepcopy(model).cpu().eval()
