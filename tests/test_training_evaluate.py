@@ -87,11 +87,13 @@ class _Oracle(torch.nn.Module):
         views: list[tuple[str, torch.Tensor, torch.Tensor]],
         noise: float = 0.0,
         width_bins: dict[bytes, np.ndarray] | None = None,
+        baseline: tuple[float, float, float] | None = None,
     ) -> None:
         super().__init__()
         self.by_points = {pts[0].numpy().tobytes(): labels for _, pts, labels in views}
         self.noise = noise
         self.width_bins = width_bins  # per view: the (N,) bin whose width logit is 1 (else all logits 0)
+        self.baseline = baseline  # one closing direction for every point (else no baseline output)
 
     def forward(self, points: torch.Tensor) -> SimpleNamespace:
         poses, scores, width_logits = [], [], []
@@ -113,12 +115,15 @@ class _Oracle(torch.nn.Module):
                 score = torch.as_tensor(rng.uniform(size=len(p)), dtype=torch.float32)
             poses.append(p)
             scores.append(score)
-        return SimpleNamespace(
+        out = SimpleNamespace(
             points=points,
             poses=torch.stack(poses),
             score=torch.stack(scores),
             width_logits=torch.stack(width_logits),
         )
+        if self.baseline is not None:
+            out.baseline = torch.tensor(self.baseline).expand(*points.shape[:2], 3)
+        return out
 
 
 def _width_labels(data: Path, radius: float) -> list[tuple[bytes, np.ndarray, np.ndarray]]:
@@ -135,6 +140,22 @@ def _width_labels(data: Path, radius: float) -> list[tuple[bytes, np.ndarray, np
         d = np.linalg.norm(pts[:, None] - contacts[None], axis=2)
         nearest = d.argmin(axis=1)
         out.append((pts[0].astype(np.float32).tobytes(), d.min(axis=1) < radius, widths[nearest]))
+    return out
+
+
+def _label_axes(data: Path) -> list[np.ndarray]:
+    """(N, 3) the closing axis of every val point's nearest label contact, by explicit distances."""
+    ds = ViewDataset(data, "val")
+    samples = TrainingSamples(ds)
+    out = []
+    for i in range(len(ds)):
+        s = samples[i]
+        pts = np.asarray(s["points"], dtype=np.float64)
+        pairs = np.asarray(s["contact_points"], dtype=np.float64)
+        contacts = np.concatenate([pairs[:, 0], pairs[:, 1]])
+        axis = pairs[:, 1] - pairs[:, 0]
+        axis = np.tile(axis / np.linalg.norm(axis, axis=1, keepdims=True), (2, 1))
+        out.append(axis[np.linalg.norm(pts[:, None] - contacts[None], axis=2).argmin(axis=1)])
     return out
 
 
@@ -214,6 +235,17 @@ def test_width_accuracy_and_error_equal_a_brute_force_reference(data) -> None:
         assert rates["width_accuracy"] == 1.0
         assert 0 <= rates["width_mae_mm"] <= 1000 * float(np.diff(WIDTH_BIN_EDGES).max()) / 2 + 1e-6
     assert "all width_accuracy" in format_table({"oracle": res})
+    # every point predicted to close along +x: the aligned points are those whose label axis is within
+    # 30 degrees of x (either sign); the label bin is predicted everywhere, so all of them are hits
+    assert math.isnan(res["groups"]["all"]["width_accuracy_aligned"])  # no baseline predicted
+    res = evaluate_grasp_network(_Oracle(views, width_bins=bins, baseline=(1.0, 0.0, 0.0)), data, config)
+    axes = np.concatenate(_label_axes(data))[positives]
+    aligned = np.abs(axes[:, 0]) >= math.cos(math.radians(30.0))
+    assert 0 < aligned.sum() < len(aligned)
+    got = sum(r["width_aligned_share"] * r["width_points"] for r in res["categories"].values())
+    assert got == pytest.approx(float(aligned.sum()))
+    assert all(r["width_accuracy_aligned"] == 1.0 for r in res["categories"].values()
+               if r["width_aligned_share"] > 0)
     with pytest.raises(ValueError, match="label_radius"):
         EvalConfig(label_radius=0)
 

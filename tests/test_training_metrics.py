@@ -208,6 +208,19 @@ def test_width_bin_counts_analytic_case() -> None:
         width_bin_counts(logits[..., :9], label_bin, label_width, positive)
     with pytest.raises(ValueError, match="positive"):
         width_bin_counts(logits, label_bin, label_width, positive[:, :3])
+    # closing axes: point 0 predicted 20 degrees off its label (aligned), point 1 at 90 degrees, point 3
+    # antiparallel (the same axis: aligned); only aligned positives count, hits among them: points 0, 3
+    a = math.radians(20.0)
+    label_dir = torch.tensor([[[1.0, 0, 0], [1.0, 0, 0], [1.0, 0, 0], [0, 1.0, 0]]])
+    pred_dir = torch.tensor([[[math.cos(a), math.sin(a), 0], [0, 1.0, 0], [1.0, 0, 0], [0, -1.0, 0]]])
+    both = width_bin_counts(logits, label_bin, label_width, positive, pred_dir, label_dir)
+    assert both["width_aligned_count"] == 2 and both["width_aligned_hits"] == 2
+    tight = width_bin_counts(logits, label_bin, label_width, positive, pred_dir, label_dir, math.radians(10))
+    assert tight["width_aligned_count"] == 1 and tight["width_aligned_hits"] == 1
+    with pytest.raises(ValueError, match="baseline"):
+        width_bin_counts(logits, label_bin, label_width, positive, pred_dir, None)
+    with pytest.raises(ValueError, match="label_baseline"):
+        width_bin_counts(logits, label_bin, label_width, positive, pred_dir, label_dir[:, :3])
 
 
 def _consistency_brute(points, cpts, cwidth, cvalid, label_bin, positive, radius):

@@ -18,7 +18,9 @@ training), broken down per category. :func:`evaluate_grasp_network` runs a netwo
   (:func:`pcfgrasp.training.metrics.width_bin_counts`); ``width_consistency``, from the labels alone: the
   share of those points whose label bin is the most common bin of all the label contacts within the radius
   (:func:`pcfgrasp.training.metrics.width_label_consistency`, an estimate of the width accuracy a network
-  can reach when it cannot tell apart contacts closer than the radius);
+  can reach when it cannot tell apart contacts closer than the radius); ``width_accuracy_aligned``, the
+  width accuracy over the positive points whose predicted closing axis lies within ``max_angle_deg`` of
+  their label's (the ``width_aligned_share`` of them), i.e. of the grasps the network proposes;
 - ``views``, ``label_grasps`` and ``width_points`` (the counts behind them).
 
 :func:`evaluate_completion_network` does the same for a completion network: ``chamfer_l1_mm``, the mean L1
@@ -168,6 +170,9 @@ def _rates(counts: Mapping[str, float], config: EvalConfig) -> dict[str, float]:
     out["width_accuracy"] = counts["width_hits"] / wn if wn else math.nan
     out["width_mae_mm"] = 1000.0 * counts["width_abs_error"] / wn if wn else math.nan
     out["width_consistency"] = counts["width_consistent"] / wn if wn else math.nan
+    an = counts["width_aligned_count"]
+    out["width_aligned_share"] = an / wn if wn else math.nan
+    out["width_accuracy_aligned"] = counts["width_aligned_hits"] / an if an else math.nan
     for k in config.top_k:
         n = counts[f"pc@{k}"]
         out[f"precision@{k}"] = counts[f"ph@{k}"] / n if n else math.nan
@@ -224,7 +229,8 @@ def evaluate_grasp_network(
     max_angle = math.radians(config.max_angle_deg)
     keys = ["views", "labels", *(f"{p}@{k}" for k in config.top_k for p in ("ph", "pc"))]
     keys += [f"ch@{t:g}" for t in config.score_thresholds]
-    keys += ["width_hits", "width_count", "width_abs_error", "width_consistent"]
+    keys += ["width_hits", "width_count", "width_abs_error", "width_consistent", "width_aligned_hits",
+             "width_aligned_count"]
     counts: dict[str, dict[str, float]] = {}
     was_training = model.training
     model.eval()
@@ -240,6 +246,8 @@ def evaluate_grasp_network(
             with torch.no_grad(), autocast_context(config.bf16, dev):
                 out = model(batch.points)
             poses, scores = out.poses.float(), out.score.float()
+            baseline = getattr(out, "baseline", None)  # the aligned width accuracy needs the closing axes
+            baseline = None if baseline is None else baseline.float()
             labels = label_grasp_poses(batch.contact_pairs.float(), batch.approach.float())
             contacts = expand_contact_pairs(batch.contact_pairs.float(), batch.approach.float(), batch.valid)
             point_lab = point_labels(out.points.float(), contacts, config.label_radius)
@@ -253,6 +261,9 @@ def evaluate_grasp_network(
                     point_lab.width_bin[b : b + 1],
                     point_lab.width[b : b + 1],
                     point_lab.positive[b : b + 1],
+                    None if baseline is None else baseline[b : b + 1],
+                    None if baseline is None else point_lab.baseline[b : b + 1],
+                    max_angle,
                 )
                 for key, value in width.items():
                     c[key] += value

@@ -252,19 +252,33 @@ def width_bin_counts(
     label_bin: torch.Tensor,
     label_width: torch.Tensor,
     positive: torch.Tensor,
+    baseline: torch.Tensor | None = None,
+    label_baseline: torch.Tensor | None = None,
+    max_angle: float = math.radians(30.0),
 ) -> dict[str, float]:
     """Width-bin hits and absolute width errors over the positive points (sum over batches, then divide).
+
+    A point's label width is that of its nearest label contact, whose grasp may close along another axis
+    than the one the network predicts there (a mug's rim point has a grasp across the wall and one across
+    the whole mug). With ``baseline`` and ``label_baseline`` the hits are also counted over the positives
+    whose predicted closing axis lies within ``max_angle`` of the label's (either sign): the width
+    accuracy of the grasps the network actually proposes.
 
     Args:
         width_logits: (B, N, 10) predicted width-bin logits (``GraspNetOutput.width_logits``).
         label_bin: (B, N) int64 label width bin of every point (any value at negatives).
         label_width: (B, N) label contact width of every point, metres.
         positive: (B, N) bool, the points that carry a label.
+        baseline: (B, N, 3) predicted unit closing directions, or None.
+        label_baseline: (B, N, 3) the label contacts' unit closing directions
+            (:attr:`pcfgrasp.training.labels.PointLabels.baseline`), or None.
+        max_angle: the alignment tolerance, radians.
 
     Returns:
         ``{"width_hits", "width_count", "width_abs_error"}``: positives whose argmax bin is the label bin,
         the number of positives, and the sum over positives of ``|bin width of the argmax - label
-        width|`` in metres (the bin widths of :data:`pcfgrasp.geometry.WIDTH_BIN_VALUES`).
+        width|`` in metres (the bin widths of :data:`pcfgrasp.geometry.WIDTH_BIN_VALUES`); with both
+        baselines also ``"width_aligned_hits"`` and ``"width_aligned_count"``.
     """
     if width_logits.dim() != 3 or width_logits.shape[-1] != len(WIDTH_BIN_VALUES):
         raise ValueError(
@@ -277,11 +291,24 @@ def width_bin_counts(
     pred = width_logits.argmax(dim=-1)[pos]
     values = torch.as_tensor(WIDTH_BIN_VALUES, dtype=torch.float32, device=width_logits.device)
     err = (values[pred] - label_width[pos].float()).abs()
-    return {
-        "width_hits": float((pred == label_bin[pos]).sum()),
+    hit = pred == label_bin[pos]
+    out = {
+        "width_hits": float(hit.sum()),
         "width_count": float(pos.sum()),
         "width_abs_error": float(err.sum()),
     }
+    if (baseline is None) != (label_baseline is None):
+        raise ValueError("baseline: give both baseline and label_baseline, or neither")
+    if baseline is not None and label_baseline is not None:
+        for name, t in (("baseline", baseline), ("label_baseline", label_baseline)):
+            want = (*width_logits.shape[:2], 3)
+            if t.shape != want:
+                raise ValueError(f"{name}: expected shape {want}, got {tuple(t.shape)}")
+        cos = (baseline[pos].float() * label_baseline[pos].float()).sum(-1).abs()
+        aligned = cos >= math.cos(max_angle)
+        out["width_aligned_hits"] = float((hit & aligned).sum())
+        out["width_aligned_count"] = float(aligned.sum())
+    return out
 
 
 def width_label_consistency(
