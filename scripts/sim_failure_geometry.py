@@ -79,7 +79,10 @@ def main() -> None:
                 oid = cell.add_object(obj)
                 cell.settle()
                 obs = cell.observe(seed=seed)
-                res, _ = ex._plan(planner, obs, oid, cfg.max_grasps)
+                try:
+                    res = planner.plan(obs.replace(segment_id=oid), max_grasps=cfg.max_grasps)
+                except ValueError:  # too few points, empty mask: the trial's no_grasp
+                    res = None
                 if res is None or len(res) == 0:
                     rec.update(outcome="no_grasp")
                 else:
