@@ -112,7 +112,7 @@ batch_size: 8
 val_batch_size: null
 epochs: 6
 max_steps: null
-max_minutes: 100.0
+max_minutes: 135.0
 lr: 0.0005
 finetune_lr: null
 weight_decay: 0.0005
