@@ -195,5 +195,7 @@ def plan_scene(
             results[oid] = planner.plan(observation.replace(segment_id=oid), max_grasps=max_grasps)
         except ValueError as exc:  # this object is unusable (too few points, ...): the others still plan
             skipped[oid] = " ".join(str(exc).split())
+    # every result of one planner carries its pre-grasp distance (any planner: not every config has one)
+    offsets = {r.pregrasp_offset for r in results.values()}
     return ScenePlan(results, skipped, observation.T_robot_camera,
-                     {"total": (time.perf_counter() - t0) * 1e3}, planner.config.pregrasp_offset)
+                     {"total": (time.perf_counter() - t0) * 1e3}, offsets.pop() if len(offsets) == 1 else 0.1)
