@@ -99,6 +99,7 @@ model:
   width_dropout: 0.0
   width_head: features
   local_width_hidden: 256
+  local_width_closing_step: 0.01
   local_width_points: 512
   fps_mode: exact
   pregroup: true
@@ -112,7 +113,7 @@ batch_size: 8
 val_batch_size: null
 epochs: 6
 max_steps: null
-max_minutes: 80.0
+max_minutes: 36.0
 lr: 0.0005
 finetune_lr: null
 weight_decay: 0.0005
