@@ -126,8 +126,9 @@ class _Oracle(torch.nn.Module):
         return out
 
 
-def _width_labels(data: Path, radius: float) -> list[tuple[bytes, np.ndarray, np.ndarray]]:
-    """(view key, positive (N,) bool, label width (N,) metres) of every val view, by explicit distances."""
+def _width_labels(data: Path, radius: float) -> list[tuple[bytes, np.ndarray, np.ndarray, np.ndarray]]:
+    """(view key, positive (N,) bool, label width (N,) metres, label closing axis (N, 3)) of every val view,
+    by explicit distances."""
     ds = ViewDataset(data, "val")
     samples = TrainingSamples(ds)
     out = []
@@ -137,25 +138,12 @@ def _width_labels(data: Path, radius: float) -> list[tuple[bytes, np.ndarray, np
         pairs = np.asarray(s["contact_points"], dtype=np.float64)  # (G, 2, 3)
         contacts = np.concatenate([pairs[:, 0], pairs[:, 1]])
         widths = np.tile(np.linalg.norm(pairs[:, 0] - pairs[:, 1], axis=1), 2)
-        d = np.linalg.norm(pts[:, None] - contacts[None], axis=2)
-        nearest = d.argmin(axis=1)
-        out.append((pts[0].astype(np.float32).tobytes(), d.min(axis=1) < radius, widths[nearest]))
-    return out
-
-
-def _label_axes(data: Path) -> list[np.ndarray]:
-    """(N, 3) the closing axis of every val point's nearest label contact, by explicit distances."""
-    ds = ViewDataset(data, "val")
-    samples = TrainingSamples(ds)
-    out = []
-    for i in range(len(ds)):
-        s = samples[i]
-        pts = np.asarray(s["points"], dtype=np.float64)
-        pairs = np.asarray(s["contact_points"], dtype=np.float64)
-        contacts = np.concatenate([pairs[:, 0], pairs[:, 1]])
         axis = pairs[:, 1] - pairs[:, 0]
         axis = np.tile(axis / np.linalg.norm(axis, axis=1, keepdims=True), (2, 1))
-        out.append(axis[np.linalg.norm(pts[:, None] - contacts[None], axis=2).argmin(axis=1)])
+        d = np.linalg.norm(pts[:, None] - contacts[None], axis=2)
+        nearest = d.argmin(axis=1)
+        key = pts[0].astype(np.float32).tobytes()
+        out.append((key, d.min(axis=1) < radius, widths[nearest], axis[nearest]))
     return out
 
 
@@ -229,7 +217,7 @@ def test_width_accuracy_and_error_equal_a_brute_force_reference(data) -> None:
     err = sum(r["width_mae_mm"] * r["width_points"] for r in categories) / 1000
     assert err == pytest.approx(float(np.abs(WIDTH_BIN_VALUES[0] - label_w).sum()), rel=1e-5)
     # the label bin of every point predicted (at negatives too): accuracy 1, error within half a bin
-    bins = {k: np.clip(np.searchsorted(WIDTH_BIN_EDGES, w, side="right") - 1, 0, 9) for k, _, w in width}
+    bins = {k: np.clip(np.searchsorted(WIDTH_BIN_EDGES, w, side="right") - 1, 0, 9) for k, _, w, _ in width}
     res = evaluate_grasp_network(_Oracle(views, width_bins=bins), data, config)
     for rates in [*res["categories"].values(), *res["groups"].values()]:
         assert rates["width_accuracy"] == 1.0
@@ -239,7 +227,7 @@ def test_width_accuracy_and_error_equal_a_brute_force_reference(data) -> None:
     # 30 degrees of x (either sign); the label bin is predicted everywhere, so all of them are hits
     assert math.isnan(res["groups"]["all"]["width_accuracy_aligned"])  # no baseline predicted
     res = evaluate_grasp_network(_Oracle(views, width_bins=bins, baseline=(1.0, 0.0, 0.0)), data, config)
-    axes = np.concatenate(_label_axes(data))[positives]
+    axes = np.concatenate([w[3] for w in width])[positives]
     aligned = np.abs(axes[:, 0]) >= math.cos(math.radians(30.0))
     assert 0 < aligned.sum() < len(aligned)
     got = sum(r["width_aligned_share"] * r["width_points"] for r in res["categories"].values())

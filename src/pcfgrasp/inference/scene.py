@@ -37,21 +37,24 @@ class ScenePlan:
             points, ...): one line each, as the single-object planner would raise it.
         T_robot_camera: (4, 4) camera pose in the robot base frame, or ``None``.
         timings: ``{"total": ms}`` for the whole scene.
-        pregrasp_offset: the planner's pre-grasp distance, metres (where :meth:`save` puts the pre-grasp
-            TCP poses).
     """
 
     results: dict[int, PlanResult]
     skipped: dict[int, str] = field(default_factory=dict)
     T_robot_camera: np.ndarray | None = None
     timings: dict[str, float] = field(default_factory=dict)
-    pregrasp_offset: float = 0.1
 
     def __len__(self) -> int:
         return sum(len(r) for r in self.results.values())
 
     def __getitem__(self, object_id: int) -> PlanResult:
         return self.results[int(object_id)]
+
+    @property
+    def pregrasp_offset(self) -> float:
+        """The planner's pre-grasp distance, metres, as its results carry it (where :meth:`save` puts the
+        pre-grasp TCP poses; 0.1 for a scene without results)."""
+        return next((r.pregrasp_offset for r in self.results.values()), 0.1)
 
     @property
     def object_ids(self) -> list[int]:
@@ -195,7 +198,5 @@ def plan_scene(
             results[oid] = planner.plan(observation.replace(segment_id=oid), max_grasps=max_grasps)
         except ValueError as exc:  # this object is unusable (too few points, ...): the others still plan
             skipped[oid] = " ".join(str(exc).split())
-    # every result of one planner carries its pre-grasp distance (any planner: not every config has one)
-    offsets = {r.pregrasp_offset for r in results.values()}
     return ScenePlan(results, skipped, observation.T_robot_camera,
-                     {"total": (time.perf_counter() - t0) * 1e3}, offsets.pop() if len(offsets) == 1 else 0.1)
+                     {"total": (time.perf_counter() - t0) * 1e3})

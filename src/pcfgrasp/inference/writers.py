@@ -25,6 +25,7 @@ from pcfgrasp.geometry.grasp import GRIPPER_DEPTH, opening_from_width
 from pcfgrasp.geometry.transforms import matrix_to_quaternion
 from pcfgrasp.gripper import tcp_poses
 from pcfgrasp.inference.graspnet import GRASPNET_DEPTH, poses_to_graspnet
+from pcfgrasp.validation import check_number
 
 __all__ = ["grasps_document", "write_depth_png", "write_pcd", "write_point_cloud", "write_results"]
 
@@ -155,16 +156,14 @@ def _result_arrays(
     if ids.dtype.kind not in "iu" or ids.shape not in ((), (m,)):
         raise ValueError(f"object_id: expected an integer or ({m},) integers, got {ids!r}")
     ids = np.broadcast_to(ids.astype(np.int64), (m,))
-    off = pregrasp_offset
-    if isinstance(off, bool) or not isinstance(off, int | float) or not (0.0 <= off < np.inf):
-        raise ValueError(f"pregrasp_offset: expected a distance >= 0 in metres, got {pregrasp_offset!r}")
+    off = check_number(pregrasp_offset, "pregrasp_offset", 0.0, what="a distance >= 0 in metres")
     robot = None if T is None else T @ poses
-    tcp = None if robot is None else tcp_poses(robot).reshape(m, 4, 4)
-    pre = None if robot is None else tcp_poses(pregrasp_poses(robot, off)).reshape(m, 4, 4)
+    tcp = None if robot is None else tcp_poses(robot)
+    pre = None if robot is None else tcp_poses(pregrasp_poses(robot, off))
     return {
         "poses": poses, "scores": s, "widths": w, "final_scores": fs, "contacts": c, "T": T,
         "openings": op, "ids": ids, "with_ids": bool(m and (ids >= 0).any()),
-        "poses_robot": robot, "pregrasp_offset": float(off),
+        "poses_robot": robot, "pregrasp_offset": off,
         "tcp_robot": tcp, "pregrasp_tcp_robot": pre,
     }
 

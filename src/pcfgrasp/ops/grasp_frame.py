@@ -32,6 +32,7 @@ import torch
 
 from pcfgrasp.ops._validate import check_points, check_same
 from pcfgrasp.ops.knn import row_chunks
+from pcfgrasp.validation import check_number
 
 __all__ = [
     "APPROACH_BINS",
@@ -68,8 +69,7 @@ def closing_bins(closing_step: float = CLOSING_STEP, name: str = "closing_step")
         ValueError: ``closing_step`` (called ``name`` in the message) is not positive or does not divide
             12 cm into whole cells.
     """
-    if isinstance(closing_step, bool) or not isinstance(closing_step, int | float) or not closing_step > 0:
-        raise ValueError(f"{name}: expected a positive length in metres, got {closing_step!r}")
+    closing_step = check_number(closing_step, name, 0.0, what="a positive length in metres", open_lo=True)
     n = round(CLOSING_SPAN / closing_step)
     if n < 1 or abs(n * closing_step - CLOSING_SPAN) > 1e-9:
         raise ValueError(f"{name}: expected a step that divides {CLOSING_SPAN:g} m into whole cells "
