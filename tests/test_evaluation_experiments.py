@@ -113,19 +113,51 @@ def test_table1_tiny_runs_and_resumes(tmp_path):
     assert s5["n_new_trials"] == 4 and s5["setup_id"] == setup_id(other)
 
 
+def _weights_file(path, value: float, variant: str | None = None, completion_weights: str | None = None):
+    """A tiny safetensors file: one tensor, and the pcfgrasp config metadata of a grasp ``variant``."""
+    import torch
+    from safetensors.torch import save_file
+
+    from pcfgrasp.models.config import GraspNetConfig, config_to_dict
+
+    meta = {}
+    if variant is not None:
+        cfg = GraspNetConfig.preset("compact", variant=variant)
+        meta["pcfgrasp_config"] = json.dumps(config_to_dict(cfg))
+    if completion_weights is not None:
+        meta["pcfgrasp_completion_weights"] = completion_weights
+    save_file({"w": torch.full((2,), value)}, str(path), metadata=meta or None)
+
+
 def test_method_fingerprint_follows_the_weights(tmp_path):
-    (tmp_path / "default_grasp.safetensors").write_bytes(b"grasp v1")
-    (tmp_path / "default_completion.safetensors").write_bytes(b"completion")
-    (tmp_path / "compact_pointnet_grasp.safetensors").write_bytes(b"pointnet")
+    _weights_file(tmp_path / "default_grasp.safetensors", 1.0, "pcf")
+    _weights_file(tmp_path / "default_completion.safetensors", 10.0)
+    _weights_file(tmp_path / "compact_pointnet_grasp.safetensors", 2.0, "pointnet")
+    pointnet = method_fingerprint("pointnet", str(tmp_path))
     first = method_fingerprint("pcf", str(tmp_path))
     assert len(first) == 12 and first == method_fingerprint("pcf_noscf", str(tmp_path))
     assert method_fingerprint("pointnet", str(tmp_path)) != first
-    (tmp_path / "default_grasp.safetensors").write_bytes(b"grasp v2")
+    _weights_file(tmp_path / "default_grasp.safetensors", 3.0, "pcf")
     second = method_fingerprint("pcf", str(tmp_path))
     assert second != first
-    (tmp_path / "default_completion.safetensors").write_bytes(b"completion v2")  # shared completion counts
-    assert method_fingerprint("pcf", str(tmp_path)) not in (first, second)
+    _weights_file(tmp_path / "default_completion.safetensors", 11.0)  # the shared completion counts
+    third = method_fingerprint("pcf", str(tmp_path))
+    assert third not in (first, second)
+    assert method_fingerprint("pointnet", str(tmp_path)) == pointnet  # it runs no completion network
     assert method_fingerprint("antipodal") == "antipodal"
+    # a grasp file that names other completion weights is identified by those, not by the default ones
+    _weights_file(tmp_path / "compact_on_completion_grasp.safetensors", 4.0, "on_completion", "v2")
+    _weights_file(tmp_path / "v2_completion.safetensors", 20.0)
+    named = method_fingerprint("on_completion", str(tmp_path))
+    _weights_file(tmp_path / "default_completion.safetensors", 12.0)
+    assert method_fingerprint("on_completion", str(tmp_path)) == named
+    _weights_file(tmp_path / "v2_completion.safetensors", 21.0)
+    assert method_fingerprint("on_completion", str(tmp_path)) != named
+    # and its own completion file comes first
+    _weights_file(tmp_path / "compact_on_completion_completion.safetensors", 30.0)
+    own = method_fingerprint("on_completion", str(tmp_path))
+    _weights_file(tmp_path / "v2_completion.safetensors", 22.0)
+    assert method_fingerprint("on_completion", str(tmp_path)) == own != named
 
 
 @pytest.mark.slow

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -10,9 +12,9 @@ from pcfgrasp.inference.planner import GraspPlanner
 from pcfgrasp.models import read_config
 from pcfgrasp.models.pretrained import weights_dir
 
-SHIPPED = {"default": "pcf", "compact_pointnet": "pointnet", "compact_on_completion": "on_completion",
-           "v2ft": "pcf", "round3": "pcf", "round3_pointnet": "pointnet", "v2c": "pcf",
-           "v2c_pointnet": "pointnet"}
+SHIPPED = {"default": "pcf", "compact_pointnet": "pointnet", "compact_on_completion": "on_completion"}
+#: The committed training runs the shipped networks come from (not part of the installed package).
+CHECKPOINTS = Path(__file__).resolve().parent.parent / "checkpoints"
 
 
 @pytest.fixture(autouse=True)
@@ -30,21 +32,54 @@ def test_shipped_files_fit_the_budget():
     assert (root / "MODEL_CARD.md").is_file()
 
 
-@pytest.mark.parametrize("new, old", [("default", "round3")])
-def test_width_refits_change_only_the_width_heads(new, old):
-    """``default`` is the round-3 network with its width head refitted on data v2 and a local width head
-    added (model card): every other tensor is the same."""
+def _rounded_equal(shipped: dict, source: dict, keys) -> list[str]:
+    """The keys whose shipped (float16) tensor is not the source tensor rounded to the shipped type."""
+    return [k for k in keys if not np.array_equal(shipped[k], source[k].astype(shipped[k].dtype))]
+
+
+@pytest.mark.parametrize(
+    "name, run",
+    [("default", "v2s_compact_pcf_interleaved/last"), ("compact_pointnet", None)],
+)
+def test_shipped_networks_are_their_training_runs(name, run):
+    """Both carry a local width head (``refit-width --head local``, model card). ``default`` is the v2s pcf
+    run's step-13,506 network: every tensor but the ``local_width.*`` ones is its committed checkpoint's,
+    rounded to float16 (``compact_pointnet``'s step-9,000 checkpoint is not committed)."""
     from safetensors.numpy import load_file
 
-    a = load_file(weights_dir() / f"{new}_grasp.safetensors")
-    b = load_file(weights_dir() / f"{old}_grasp.safetensors")
-    assert set(b) <= set(a)
-    added = set(a) - set(b)
-    assert added and all(k.startswith("local_width.") for k in added)
-    changed = {k for k in b if not np.array_equal(a[k], b[k])}
-    assert changed and all(k.startswith("heads.width.") for k in changed)
-    cfg = read_config(weights_dir() / f"{new}_grasp.safetensors")
+    a = load_file(weights_dir() / f"{name}_grasp.safetensors")
+    cfg = read_config(weights_dir() / f"{name}_grasp.safetensors")
     assert cfg.width_head == "local" and cfg.local_width_points == 512
+    assert any(k.startswith("local_width.") for k in a)
+    if run is None:
+        return
+    src = CHECKPOINTS / run / "model.safetensors"
+    if not src.is_file():
+        pytest.skip(f"{src} is not in this checkout")
+    b = load_file(src)
+    own = {k for k in a if not k.startswith("local_width.")}
+    assert own <= set(b)
+    assert _rounded_equal(a, b, own) == []
+
+
+def test_default_completion_is_the_v2_completion_network():
+    """``default`` runs the compact PCN retrained on data v2 (float16); ``compact_on_completion`` keeps the
+    completion network it was trained with, as its own file."""
+    from safetensors.numpy import load_file
+
+    from pcfgrasp.models.pretrained import pretrained_files
+
+    assert pretrained_files("default")[1] == weights_dir() / "default_completion.safetensors"
+    own = pretrained_files("compact_on_completion")[1]
+    assert own == weights_dir() / "compact_on_completion_completion.safetensors"
+    src = CHECKPOINTS / "v2_completion_compact.safetensors"
+    if not src.is_file():
+        pytest.skip(f"{src} is not in this checkout")
+    a = load_file(weights_dir() / "default_completion.safetensors")
+    b = load_file(src)
+    assert set(a) == set(b) and _rounded_equal(a, b, a) == []
+    assert set(load_file(own)) == set(a)
+    assert not all(np.array_equal(x, load_file(own)[k].astype(x.dtype)) for k, x in a.items())
 
 
 @pytest.mark.parametrize("name", list(SHIPPED))

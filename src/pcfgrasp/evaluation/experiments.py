@@ -389,14 +389,17 @@ def method_fingerprint(name: str, weights_dir: str | None = None) -> str:
         return h.hexdigest()[:12]
     if spec.kind != "network":
         return f"{spec.kind}:{spec.weights}" if spec.weights else spec.kind
-    from pcfgrasp.models.pretrained import pretrained_paths
+    from pcfgrasp.models.build import read_completion_weights, read_config
+    from pcfgrasp.models.pretrained import completion_source, pretrained_paths
 
-    paths = pretrained_paths(spec.weights, weights_dir)
-    comp = paths["completion"]
-    if not comp.is_file():
-        comp = pretrained_paths("default", weights_dir)["completion"]
+    grasp = pretrained_paths(spec.weights, weights_dir)["grasp"]
+    files = [grasp]
+    if grasp.is_file() and read_config(grasp).uses_completion:
+        # the completion the planner loads: its own file, else the one the grasp file names, else the
+        # default (before 2026-12-25 the default completion was hashed for every variant, pointnet too)
+        files.append(completion_source(spec.weights, weights_dir, read_completion_weights(grasp))[0])
     h = hashlib.sha256()
-    for path in (paths["grasp"], comp):
+    for path in files:
         if path.is_file():
             h.update(path.read_bytes())
     return h.hexdigest()[:12]
