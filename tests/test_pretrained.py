@@ -78,8 +78,9 @@ def test_default_completion_is_the_v2_completion_network():
     a = load_file(weights_dir() / "default_completion.safetensors")
     b = load_file(src)
     assert set(a) == set(b) and _rounded_equal(a, b, a) == []
-    assert set(load_file(own)) == set(a)
-    assert not all(np.array_equal(x, load_file(own)[k].astype(x.dtype)) for k, x in a.items())
+    old = load_file(own)
+    assert set(old) == set(a)
+    assert not all(np.array_equal(x, old[k].astype(x.dtype)) for k, x in a.items())
 
 
 @pytest.mark.parametrize("name", list(SHIPPED))

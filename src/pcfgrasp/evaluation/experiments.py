@@ -389,18 +389,15 @@ def method_fingerprint(name: str, weights_dir: str | None = None) -> str:
         return h.hexdigest()[:12]
     if spec.kind != "network":
         return f"{spec.kind}:{spec.weights}" if spec.weights else spec.kind
-    from pcfgrasp.models.build import read_completion_weights, read_config
-    from pcfgrasp.models.pretrained import completion_source, pretrained_paths
+    from pcfgrasp.models.pretrained import pretrained_files, pretrained_paths
 
     grasp = pretrained_paths(spec.weights, weights_dir)["grasp"]
-    files = [grasp]
-    if grasp.is_file() and read_config(grasp).uses_completion:
-        # the completion the planner loads: its own file, else the one the grasp file names, else the
-        # default (before 2026-12-25 the default completion was hashed for every variant, pointnet too)
-        files.append(completion_source(spec.weights, weights_dir, read_completion_weights(grasp))[0])
+    # the files the planner loads (before 2026-12-25 the default completion was hashed for every variant,
+    # pointnet too)
+    files = pretrained_files(spec.weights, weights_dir) if grasp.is_file() else ()
     h = hashlib.sha256()
     for path in files:
-        if path.is_file():
+        if path is not None:
             h.update(path.read_bytes())
     return h.hexdigest()[:12]
 

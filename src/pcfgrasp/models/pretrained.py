@@ -138,7 +138,6 @@ def pretrained_files(name: str = "default", directory: str | Path | None = None)
     if completion != paths["completion"] and getattr(read_config(grasp), "variant", "pointnet") == "pointnet":
         return grasp, None  # the shared default completion network is for variants that have one
     return grasp, (completion if completion.is_file() else None)
-    return grasp, completion
 
 
 def load_pretrained(name: str = "default", directory: str | Path | None = None) -> GraspNet:
